@@ -1,0 +1,61 @@
+//! Composition time for each Table 1 policy and both composers, in one run.
+//!
+//! Samples: one list per device from synthetic views of a procedural room
+//! (sky, sun, floor) at the policy's budget, one view for SV and two for the
+//! MV policies, as in the paper's evaluation. `cargo bench -p gleam-core
+//! --bench compose` prints each time; docs/results.md quotes the ratios.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use gleam_core::capture::{capture, CaptureOptions};
+use gleam_core::clock::NoClock;
+use gleam_core::compose::ComposerKind;
+use gleam_core::glam::{DVec3, Vec3};
+use gleam_core::policy::{Policy, PRESETS};
+use gleam_core::sampling::{sample_view, Sample, SamplingOptions};
+use gleam_core::sphere::EquirectMap;
+use gleam_core::view::ViewMeta;
+use std::hint::black_box;
+
+fn room() -> EquirectMap {
+    let sun = Vec3::new(0.4, 0.7, -0.6).normalize();
+    EquirectMap::from_fn(512, 256, |d| {
+        let sky = if d.y > 0.0 { Vec3::new(0.4, 0.6, 1.0) * (0.5 + d.y) } else { Vec3::new(0.3, 0.25, 0.2) };
+        sky + Vec3::new(1.0, 0.9, 0.8) * 200.0 * (400.0 * (d.dot(sun) - 1.0)).exp()
+    })
+}
+
+fn samples_for(policy: &Policy, env: &EquirectMap) -> Vec<Sample> {
+    let views = if policy.samples_per_list == 4000 && policy.max_age_ms == 200 { 1 } else { 2 };
+    let mut out = Vec::new();
+    for v in 0..views {
+        let meta = ViewMeta::looking_at_probe(1280, 720, 60.0, DVec3::ZERO, 0.03, 120.0 * v as f64, 20.0, 0.35);
+        let cap = capture(env, &meta, &CaptureOptions { supersample: 2, ..CaptureOptions::default() });
+        let opts = SamplingOptions { budget: policy.samples_per_list, order: policy.order, reliability: policy.reliability, source: v };
+        let (s, _) = sample_view(&cap.image, &meta, &opts).expect("sizes match");
+        out.extend(s);
+    }
+    out
+}
+
+fn bench(c: &mut Criterion) {
+    let env = room();
+    let mut group = c.benchmark_group("compose");
+    group.sample_size(10);
+    for name in PRESETS {
+        let policy = Policy::preset(name).expect("preset");
+        let samples = samples_for(&policy, &env);
+        let params = policy.compose_params();
+        for kind in [ComposerKind::Fast, ComposerKind::Reference] {
+            let mut composer = kind.build();
+            group.bench_with_input(
+                BenchmarkId::new(kind.name(), format!("{name}/{}smp/{}px", samples.len(), policy.face_res)),
+                &samples,
+                |b, s| b.iter(|| black_box(composer.compose(black_box(s), &params, &mut NoClock).expect("compose"))),
+            );
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,236 @@
+//! Cubemap composition: sparse radiance samples to a full cubemap.
+//!
+//! Both composers implement the paper's estimator (section 3.3): for texel
+//! `x`, `u(x) = sum_i w_i(x) u_i / sum_i w_i(x)` over the samples within a
+//! neighbourhood radius `rho`, with `w_i(x) = r_i s_i / d(x, x_i)`, `r_i` the
+//! sample's reliability, `s_i` its sharpness weight ([`sharpness_weight`];
+//! 1 in the paper) and `d` the Manhattan distance in texel units; where
+//! `d = 0` for some samples (an exact hit, `d < EXACT_HIT` here) the texel takes
+//! their reliability-weighted mean alone. Texels no sample reached are then
+//! filled.
+//!
+//! The distance is measured between points on the cube surface:
+//! `d(x, x_i) = (R / 2) |c(x) - c(x_i)|_1`, with `c(v) = v / max_k |v_k|`.
+//! On one face this is exactly the Manhattan distance in texel units; across
+//! an edge it equals the Manhattan distance on the cube unfolded about that
+//! edge, so a seam-aware composer uses the same metric everywhere.
+//!
+//! * [`reference::ReferenceComposer`]: the paper's algorithm written plainly
+//!   (each sample splats on its own face only; nearest-sample fill by a
+//!   search over all samples per empty texel). The baseline.
+//! * [`fast::FastComposer`]: the same estimator, engineered: seam-aware
+//!   splatting, f64 accumulation, pull-push hole filling in time linear in
+//!   the texels.
+
+pub mod fast;
+pub mod reference;
+
+use crate::clock::{Clock, StageTimes};
+use crate::cubemap::{try_dir_to_face, Cubemap, Face};
+use crate::sampling::Sample;
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// Below this distance (texel units) a sample is an exact hit.
+pub const EXACT_HIT: f32 = 1e-6;
+
+/// The largest face resolution accepted.
+pub const MAX_FACE_RES: usize = 2048;
+
+/// Composition parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ComposeParams {
+    /// Face resolution in texels.
+    pub face_res: usize,
+    /// Neighbourhood radius `rho`, texel units (Manhattan). At least 1, so
+    /// that every sample reaches at least one texel centre.
+    pub radius: f32,
+    /// `gamma` of the sharpness weight ([`sharpness_weight`]): each sample's
+    /// weight is `r_i (Omega_texel / Omega_i)^gamma / d`. 0 for the paper's
+    /// `r_i / d`.
+    pub sharpness: f32,
+}
+
+/// The weight factor of a sample for its sharpness:
+/// `(Omega_texel / Omega_i)^gamma`, with `Omega_i` the sample's footprint,
+/// `Omega_texel = (2 / R)²` the solid angle of a face-centre texel and
+/// `gamma` = [`ComposeParams::sharpness`]. A sample is the mean radiance over
+/// its footprint, so where views overlap the one that resolved the
+/// environment more finely (closer, or nearer the ball's centre in a
+/// larger image) should count more. `gamma = 0` is the paper's weighting.
+#[must_use]
+pub(crate) fn sharpness_weight(s: &Sample, res: usize, params: &ComposeParams) -> f32 {
+    if params.sharpness == 0.0 {
+        return 1.0;
+    }
+    let texel = 4.0 / (res as f32 * res as f32);
+    let x = texel / s.footprint_sr;
+    let w = if params.sharpness == 2.0 { x * x } else { x.powf(params.sharpness) };
+    w.clamp(1e-30, 1e30)
+}
+
+/// Which composer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ComposerKind {
+    /// The paper's algorithm, plainly.
+    Reference,
+    /// The engineered composer.
+    #[default]
+    Fast,
+}
+
+impl ComposerKind {
+    /// A new composer of this kind.
+    #[must_use]
+    pub fn build(self) -> Box<dyn Composer + Send> {
+        match self {
+            ComposerKind::Reference => Box::new(reference::ReferenceComposer::default()),
+            ComposerKind::Fast => Box::new(fast::FastComposer::default()),
+        }
+    }
+
+    /// Its command-line name.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            ComposerKind::Reference => "reference",
+            ComposerKind::Fast => "fast",
+        }
+    }
+}
+
+/// A composed cubemap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Composition {
+    /// The cubemap, every texel finite and non-negative.
+    pub cubemap: Cubemap,
+    /// Whether each texel was reached by a sample (before filling).
+    pub reached: Vec<bool>,
+    /// Solid-angle fraction of the sphere reached by samples, `[0, 1]`.
+    pub coverage: f32,
+    /// Stage times (splat, resolve, fill).
+    pub times: StageTimes,
+}
+
+/// Why composition failed.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ComposeError {
+    /// There were no samples to compose.
+    #[error("no samples to compose")]
+    NoSamples,
+    /// The face resolution is out of range.
+    #[error("face resolution {0} is out of range (1 to {MAX_FACE_RES})")]
+    FaceRes(usize),
+    /// The neighbourhood radius is out of range.
+    #[error("neighbourhood radius {0} is out of range (1 to 64 texels)")]
+    Radius(f32),
+    /// The sharpness exponent is out of range.
+    #[error("sharpness {0} is out of range (0 to 8)")]
+    Sharpness(f32),
+}
+
+impl Composition {
+    /// An empty composition, to be filled by [`Composer::compose_into`].
+    #[must_use]
+    pub fn empty() -> Composition {
+        Composition { cubemap: Cubemap { res: 0, texels: Vec::new() }, reached: Vec::new(), coverage: 0.0, times: StageTimes::default() }
+    }
+}
+
+/// Composes samples into a cubemap.
+pub trait Composer {
+    /// Composes `samples` into `out`, reusing its buffers (a render loop's
+    /// steady state allocates nothing). Every sample must satisfy
+    /// [`crate::store::sample_is_valid`]; invalid ones are skipped. On error
+    /// `out` is unchanged.
+    fn compose_into(
+        &mut self,
+        samples: &[Sample],
+        params: &ComposeParams,
+        clock: &mut dyn Clock,
+        out: &mut Composition,
+    ) -> Result<(), ComposeError>;
+
+    /// Composes `samples` into a new composition.
+    fn compose(&mut self, samples: &[Sample], params: &ComposeParams, clock: &mut dyn Clock) -> Result<Composition, ComposeError> {
+        let mut out = Composition::empty();
+        self.compose_into(samples, params, clock, &mut out)?;
+        Ok(out)
+    }
+}
+
+pub(crate) fn check(samples: &[Sample], params: &ComposeParams) -> Result<(), ComposeError> {
+    if params.face_res == 0 || params.face_res > MAX_FACE_RES {
+        return Err(ComposeError::FaceRes(params.face_res));
+    }
+    if !(params.radius >= 1.0 && params.radius <= 64.0) {
+        return Err(ComposeError::Radius(params.radius));
+    }
+    if !(params.sharpness >= 0.0 && params.sharpness <= 8.0) {
+        return Err(ComposeError::Sharpness(params.sharpness));
+    }
+    if samples.is_empty() {
+        return Err(ComposeError::NoSamples);
+    }
+    Ok(())
+}
+
+/// A sample placed on the cube: its face, its position in texel units on
+/// that face (texel `(i, j)` centred at `(i + 0.5, j + 0.5)`) and its
+/// cube-surface point.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Placed {
+    pub face: Face,
+    pub px: f32,
+    pub py: f32,
+    pub cube: Vec3,
+}
+
+pub(crate) fn place(dir: Vec3, res: usize) -> Option<Placed> {
+    let (face, sc, tc) = try_dir_to_face(dir)?;
+    let r = res as f32;
+    Some(Placed { face, px: (sc + 1.0) * 0.5 * r, py: (tc + 1.0) * 0.5 * r, cube: face.point(sc, tc) })
+}
+
+/// Texels of one face within Manhattan distance `radius` of `(px, py)`:
+/// calls `f(i, j, d)` for each.
+#[inline]
+pub(crate) fn for_window(px: f32, py: f32, radius: f32, res: usize, mut f: impl FnMut(usize, usize, f32)) {
+    // Exact bounds, so the inner loop needs no test: texel i of a row at
+    // vertical distance dy is inside when |i + 0.5 - px| <= radius - dy, that
+    // is ceil(px - 0.5 - rest) <= i <= floor(px - 0.5 + rest). floor() by
+    // truncation after an offset that keeps the argument positive (inputs
+    // lie within a face plus 64 texels): no libm call.
+    const OFF: f32 = 4096.0;
+    let fl = |x: f32| (x + OFF) as i64 - OFF as i64;
+    let ce = |x: f32| -fl(-x);
+    let r = res as i64;
+    let j0 = ce(py - 0.5 - radius).max(0);
+    let j1 = fl(py - 0.5 + radius).min(r - 1);
+    for j in j0..=j1 {
+        let dy = (j as f32 + 0.5 - py).abs();
+        let rest = radius - dy;
+        if rest < 0.0 {
+            continue;
+        }
+        let i0 = ce(px - 0.5 - rest).max(0);
+        let i1 = fl(px - 0.5 + rest).min(r - 1);
+        for i in i0..=i1 {
+            let d = (i as f32 + 0.5 - px).abs() + dy;
+            f(i as usize, j as usize, d);
+        }
+    }
+}
+
+/// Solid-angle fraction of the reached texels.
+pub(crate) fn coverage(reached: &[bool], res: usize, solid_angle: &[f32]) -> f32 {
+    let n = res * res;
+    let mut sum = 0.0f64;
+    for (k, &r) in reached.iter().enumerate() {
+        if r {
+            sum += f64::from(solid_angle[k % n]);
+        }
+    }
+    (sum / (4.0 * std::f64::consts::PI)) as f32
+}

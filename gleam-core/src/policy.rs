@@ -1,0 +1,131 @@
+//! Policies: the paper's Table 1 configurations as named presets, plus
+//! custom values, validated.
+//!
+//! | preset | samples per list | age (ms) | face res |
+//! |---|---|---|---|
+//! | SV  | 4000 | 200  | 128 |
+//! | MV1 | 2000 | 1500 | 128 |
+//! | MV2 | 500  | 1500 | 128 |
+//! | MV3 | 2000 | 300  | 128 |
+//! | MV4 | 500  | 300  | 128 |
+//! | MV5 | 2000 | 200  | 64  |
+
+use crate::compose::{ComposeParams, MAX_FACE_RES};
+use crate::reliability::Reliability;
+use crate::sampling::SampleOrder;
+use crate::store::StoreConfig;
+use serde::{Deserialize, Serialize};
+
+/// Everything that sets an estimate's quality factors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Policy {
+    /// Samples taken from each frame (one "list").
+    pub samples_per_list: usize,
+    /// Samples older than this are dropped, milliseconds.
+    pub max_age_ms: i64,
+    /// Cubemap face resolution, texels.
+    pub face_res: usize,
+    /// IDW neighbourhood radius, texels.
+    pub radius: f32,
+    /// Sharpness exponent of the sample weights
+    /// ([`ComposeParams::sharpness`]); 0 for the paper's weights.
+    pub sharpness: f32,
+    /// Reliability model.
+    pub reliability: Reliability,
+    /// Sample order under the budget.
+    pub order: SampleOrder,
+    /// The store holds at most this many samples.
+    pub capacity: usize,
+    /// How often a peer recomposes, milliseconds.
+    pub update_interval_ms: u64,
+}
+
+/// Why a policy was rejected.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PolicyError {
+    /// No preset has that name.
+    #[error("unknown policy `{0}`; the presets are SV, MV1, MV2, MV3, MV4, MV5")]
+    UnknownPreset(String),
+    /// A value is out of its range.
+    #[error("policy field `{field}` = {value} is out of range ({range})")]
+    OutOfRange {
+        /// The field.
+        field: &'static str,
+        /// The value given.
+        value: String,
+        /// The accepted range.
+        range: &'static str,
+    },
+}
+
+/// The preset names, in Table 1 order.
+pub const PRESETS: [&str; 6] = ["SV", "MV1", "MV2", "MV3", "MV4", "MV5"];
+
+/// The default neighbourhood radius, texels.
+pub const DEFAULT_RADIUS: f32 = 2.0;
+
+/// The default sharpness exponent (chosen by measured error, docs/results.md).
+pub const DEFAULT_SHARPNESS: f32 = 2.0;
+
+impl Policy {
+    /// A policy with the given Table 1 figures and defaults for the rest.
+    #[must_use]
+    pub fn custom(samples_per_list: usize, max_age_ms: i64, face_res: usize) -> Policy {
+        Policy {
+            samples_per_list,
+            max_age_ms,
+            face_res,
+            radius: DEFAULT_RADIUS,
+            sharpness: DEFAULT_SHARPNESS,
+            reliability: Reliability::default(),
+            order: SampleOrder::default(),
+            capacity: 1 << 20,
+            update_interval_ms: 33,
+        }
+    }
+
+    /// The named preset (case-insensitive).
+    pub fn preset(name: &str) -> Result<Policy, PolicyError> {
+        let (n, age, res) = match name.to_ascii_uppercase().as_str() {
+            "SV" => (4000, 200, 128),
+            "MV1" => (2000, 1500, 128),
+            "MV2" => (500, 1500, 128),
+            "MV3" => (2000, 300, 128),
+            "MV4" => (500, 300, 128),
+            "MV5" => (2000, 200, 64),
+            _ => return Err(PolicyError::UnknownPreset(name.to_string())),
+        };
+        Ok(Policy::custom(n, age, res))
+    }
+
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        fn range<T: std::fmt::Display>(ok: bool, field: &'static str, value: T, range: &'static str) -> Result<(), PolicyError> {
+            if ok {
+                Ok(())
+            } else {
+                Err(PolicyError::OutOfRange { field, value: value.to_string(), range })
+            }
+        }
+        range((1..=10_000_000).contains(&self.samples_per_list), "samples_per_list", self.samples_per_list, "1 to 10 000 000")?;
+        range((0..=86_400_000).contains(&self.max_age_ms), "max_age_ms", self.max_age_ms, "0 to 86 400 000 (a day)")?;
+        range((1..=MAX_FACE_RES).contains(&self.face_res), "face_res", self.face_res, "1 to 2048")?;
+        range(self.radius >= 1.0 && self.radius <= 64.0, "radius", self.radius, "1 to 64 texels")?;
+        range(self.sharpness >= 0.0 && self.sharpness <= 8.0, "sharpness", self.sharpness, "0 to 8")?;
+        range((1..=100_000_000).contains(&self.capacity), "capacity", self.capacity, "1 to 100 000 000")?;
+        range((1..=3_600_000).contains(&self.update_interval_ms), "update_interval_ms", self.update_interval_ms, "1 to 3 600 000")?;
+        Ok(())
+    }
+
+    /// The composition parameters.
+    #[must_use]
+    pub fn compose_params(&self) -> ComposeParams {
+        ComposeParams { face_res: self.face_res, radius: self.radius, sharpness: self.sharpness }
+    }
+
+    /// The store limits.
+    #[must_use]
+    pub fn store_config(&self) -> StoreConfig {
+        StoreConfig { max_age_ms: self.max_age_ms, capacity: self.capacity }
+    }
+}

@@ -1,0 +1,253 @@
+//! Radiance sampling: camera pixels on the probe become radiance samples.
+//!
+//! For the centre of pixel `(i, j)`, the world ray `d` meets the probe sphere
+//! at `p` with normal `n` ([`crate::geom::intersect_sphere`]); the light
+//! arriving along that ray came from `r = d - 2 (d . n) n`. The deviation
+//! `dev = angle(d, -r) = 2 theta`, with `theta` the incidence angle
+//! (`cos theta = -d . n`), is 0 at the ball's centre and approaches pi at
+//! the rim.
+
+use crate::geom::{angle_between, intersect_sphere, reflect64};
+use crate::reliability::Reliability;
+use crate::view::{RgbImage, ViewMeta};
+use glam::{DVec3, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// Identifies where a sample came from (a device, or a view in a batch run).
+pub type SourceId = u32;
+
+/// One radiance sample: the light arriving at the probe from `dir`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    /// Unit world direction the light came from.
+    pub dir: Vec3,
+    /// Linear RGB radiance (non-negative, finite).
+    pub radiance: Vec3,
+    /// Reliability score (weight), finite and positive.
+    pub reliability: f32,
+    /// Solid angle of the environment this sample stands for, steradians
+    /// (its pixel's reflected footprint, scaled up when a budget thins the
+    /// pixels out). Composition splats a sample over about this much of the
+    /// sphere. Finite and positive.
+    pub footprint_sr: f32,
+    /// Capture time, milliseconds.
+    pub timestamp_ms: i64,
+    /// Which source captured it.
+    pub source: SourceId,
+    /// The pixel was clipped: `radiance` is only a lower bound.
+    pub clipped: bool,
+}
+
+/// The order in which ball pixels are taken under a sample budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SampleOrder {
+    /// The paper's: spiral out from the centre of the ball's image (nearest
+    /// to the projected centre first), so the most reliable pixels go first.
+    CentreFirst,
+    /// Stratified over the ball's image: pixels sorted by bit-reversed Morton
+    /// code, so every prefix of the order is spread evenly over the disc. The
+    /// mirror-ball map is equal-area (solid angle per image area is `4 / R²`
+    /// under orthographic view), so an even spread over the disc is an even
+    /// spread over the directions the view sees: the budget buys coverage.
+    /// The default: with one view under the SV budget, centre-first leaves
+    /// most of the sphere unsampled (docs/results.md, `gleam-sim
+    /// compare-models`).
+    #[default]
+    Stratified,
+}
+
+/// Sampling options.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SamplingOptions {
+    /// At most this many samples from the view (all ball pixels when larger).
+    pub budget: usize,
+    /// Order under the budget.
+    pub order: SampleOrder,
+    /// Reliability model.
+    pub reliability: Reliability,
+    /// Source id written into every sample.
+    pub source: SourceId,
+}
+
+/// What a sampling pass saw.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct SamplingStats {
+    /// Pixels whose centre ray hits the probe (the footprint).
+    pub footprint: usize,
+    /// Samples emitted.
+    pub emitted: usize,
+    /// Emitted samples marked clipped.
+    pub clipped: usize,
+    /// Ball pixels skipped because their value was not finite or negative
+    /// (never emitted; a sanitised image has none).
+    pub rejected_bad_value: usize,
+}
+
+/// Errors of [`sample_view`].
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum SamplingError {
+    /// The image size differs from the one in the metadata.
+    #[error("image is {image_w}x{image_h} but the view metadata says {meta_w}x{meta_h}")]
+    SizeMismatch {
+        /// Image width.
+        image_w: usize,
+        /// Image height.
+        image_h: usize,
+        /// Metadata width.
+        meta_w: usize,
+        /// Metadata height.
+        meta_h: usize,
+    },
+}
+
+/// A ball pixel before ordering.
+#[derive(Clone, Copy)]
+struct Candidate {
+    key: u64,
+    index: usize,
+    dir: Vec3,
+    dev: f32,
+    footprint: f32,
+}
+
+/// The image-space box (inclusive-exclusive pixel ranges) that can contain
+/// the probe's silhouette, or the whole image when it cannot be bounded
+/// (the probe crosses the camera plane).
+pub(crate) fn probe_bounds(meta: &ViewMeta) -> (usize, usize, usize, usize) {
+    let k = meta.intrinsics;
+    let full = (0, k.width, 0, k.height);
+    let camera_from_world = meta.rotation.transpose();
+    let c = camera_from_world * (meta.probe_center - meta.translation);
+    let r = meta.probe_radius;
+    if c.z - r * 1.0001 <= 0.0 {
+        if c.z + r <= 0.0 {
+            return (0, 0, 0, 0); // entirely behind the camera
+        }
+        return full;
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for dx in [-r, r] {
+        for dy in [-r, r] {
+            for dz in [-r, r] {
+                let (x, y) = k.project(c + DVec3::new(dx, dy, dz));
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    let clamp = |v: f64, hi: usize| -> usize { v.clamp(0.0, hi as f64) as usize };
+    (clamp(x0.floor() - 1.0, k.width), clamp(x1.ceil() + 1.0, k.width), clamp(y0.floor() - 1.0, k.height), clamp(y1.ceil() + 1.0, k.height))
+}
+
+fn bit_reversed_morton(x: u32, y: u32) -> u64 {
+    fn spread(v: u32) -> u64 {
+        let mut v = u64::from(v);
+        v = (v | (v << 16)) & 0x0000_ffff_0000_ffff;
+        v = (v | (v << 8)) & 0x00ff_00ff_00ff_00ff;
+        v = (v | (v << 4)) & 0x0f0f_0f0f_0f0f_0f0f;
+        v = (v | (v << 2)) & 0x3333_3333_3333_3333;
+        v = (v | (v << 1)) & 0x5555_5555_5555_5555;
+        v
+    }
+    (spread(x) | (spread(y) << 1)).reverse_bits()
+}
+
+/// Emits radiance samples of one view.
+///
+/// Every pixel whose centre ray hits the probe is a candidate; under a budget
+/// smaller than the footprint the first `budget` in `options.order` are taken.
+/// The output is in that order. `image` should be sanitised first; pixels
+/// that are still not finite or negative are skipped and counted.
+pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions) -> Result<(Vec<Sample>, SamplingStats), SamplingError> {
+    let k = meta.intrinsics;
+    if image.width != k.width || image.height != k.height {
+        return Err(SamplingError::SizeMismatch { image_w: image.width, image_h: image.height, meta_w: k.width, meta_h: k.height });
+    }
+    let (x0, x1, y0, y1) = probe_bounds(meta);
+    let camera_from_world = meta.rotation.transpose();
+    let centre_cam = camera_from_world * (meta.probe_center - meta.translation);
+    let (pcx, pcy) = if centre_cam.z > 0.0 { k.project(centre_cam) } else { (k.cx, k.cy) };
+    let mut stats = SamplingStats::default();
+    let mut cands = Vec::new();
+    for j in y0..y1 {
+        for i in x0..x1 {
+            let (x, y) = (i as f64 + 0.5, j as f64 + 0.5);
+            let d = meta.ray_world(x, y);
+            let Some(hit) = intersect_sphere(meta.translation, d, meta.probe_center, meta.probe_radius) else {
+                continue;
+            };
+            stats.footprint += 1;
+            let idx = j * k.width + i;
+            let p = image.pixels[idx];
+            if !p.is_finite() || p.min_element() < 0.0 {
+                stats.rejected_bad_value += 1;
+                continue;
+            }
+            let r = reflect64(d, hit.normal).normalize();
+            let dev = 2.0 * angle_between((-d).as_vec3(), hit.normal.as_vec3());
+            // Reflected footprint of the pixel: a mirror sphere maps a thin
+            // beam of cross-section dA to the solid angle 4 dA / R², and the
+            // pixel's beam has cross-section t² omega_pixel at the hit, with
+            // omega_pixel = cos³(alpha) / (fx fy) for a ray alpha off axis.
+            let cos_alpha = (camera_from_world * d).z;
+            let omega_px = cos_alpha.powi(3) / (k.fx * k.fy);
+            let footprint = (4.0 * hit.t * hit.t * omega_px / (meta.probe_radius * meta.probe_radius)) as f32;
+            let key = match options.order {
+                SampleOrder::CentreFirst => {
+                    let (dx, dy) = (x - pcx, y - pcy);
+                    (dx * dx + dy * dy).to_bits()
+                }
+                SampleOrder::Stratified => bit_reversed_morton(i as u32, j as u32),
+            };
+            cands.push(Candidate { key, index: idx, dir: r.as_vec3(), dev, footprint });
+        }
+    }
+    // A stratified subset spreads evenly over the ball, so each sample stands
+    // for `footprint / taken` pixels; a centre-first subset is dense where it
+    // is, and keeps its pixels' footprints.
+    let thinning = match options.order {
+        SampleOrder::Stratified if cands.len() > options.budget && options.budget > 0 => cands.len() as f32 / options.budget as f32,
+        _ => 1.0,
+    };
+    if cands.len() > options.budget {
+        cands.select_nth_unstable_by_key(options.budget, |c| (c.key, c.index));
+        cands.truncate(options.budget);
+    }
+    cands.sort_unstable_by_key(|c| (c.key, c.index));
+    let dev_floor = deviation_floor(meta);
+    let samples: Vec<Sample> = cands
+        .iter()
+        .map(|c| {
+            let clipped = image.is_clipped(c.index);
+            stats.clipped += usize::from(clipped);
+            Sample {
+                dir: c.dir,
+                radiance: image.pixels[c.index],
+                reliability: options.reliability.score(c.dev, dev_floor),
+                footprint_sr: (c.footprint * thinning).clamp(1e-12, 4.0 * std::f32::consts::PI),
+                timestamp_ms: meta.timestamp_ms,
+                source: options.source,
+                clipped,
+            }
+        })
+        .collect();
+    stats.emitted = samples.len();
+    Ok((samples, stats))
+}
+
+/// The deviation of a point half a pixel from the centre of the ball's
+/// image, `dev_min = 2 asin(0.5 / R_px) ~ 1 / R_px` with `R_px` the ball's
+/// image radius in pixels: no pixel centre is resolved closer to `dev = 0`,
+/// so reliability models clamp there. At most 1 rad (for a ball about a
+/// pixel wide).
+#[must_use]
+pub fn deviation_floor(meta: &ViewMeta) -> f32 {
+    let k = meta.intrinsics;
+    let dist = meta.translation.distance(meta.probe_center);
+    let half_angle = (meta.probe_radius / dist).clamp(0.0, 1.0).asin();
+    let radius_px = k.fx.min(k.fy) * half_angle.tan().max(1e-12);
+    ((1.0 / radius_px).min(1.0)) as f32
+}

@@ -1,0 +1,96 @@
+//! 9-coefficient (order 2) spherical harmonics of radiance, and irradiance
+//! from them (Ramamoorthi & Hanrahan, "An Efficient Representation for
+//! Irradiance Environment Maps", SIGGRAPH 2001).
+//!
+//! Index convention `k = l (l + 1) + m`: `[Y00, Y1-1, Y10, Y11, Y2-2, Y2-1,
+//! Y20, Y21, Y22]`, real basis on the world axes `(x, y, z)` of a unit
+//! direction:
+//!
+//! | k | Y |
+//! |---|---|
+//! | 0 | `0.282095` |
+//! | 1 | `0.488603 y` |
+//! | 2 | `0.488603 z` |
+//! | 3 | `0.488603 x` |
+//! | 4 | `1.092548 x y` |
+//! | 5 | `1.092548 y z` |
+//! | 6 | `0.315392 (3 z² - 1)` |
+//! | 7 | `1.092548 x z` |
+//! | 8 | `0.546274 (x² - y²)` |
+//!
+//! Projection: `L_k = sum_texels L(w) Y_k(w) Omega(w)` (every texel weighted
+//! by its solid angle). Irradiance at normal `n = (x, y, z)`:
+//!
+//! `E(n) = c1 L22 (x² - y²) + c3 L20 z² + c4 L00 - c5 L20
+//!        + 2 c1 (L2-2 x y + L21 x z + L2-1 y z)
+//!        + 2 c2 (L11 x + L1-1 y + L10 z)`
+//!
+//! with `c1 = 0.429043, c2 = 0.511664, c3 = 0.743125, c4 = 0.886227,
+//! c5 = 0.247708`.
+
+use crate::sphere::SphereMap;
+use glam::{DVec3, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// The real SH basis of order 2 at unit `d`, in the module's index order.
+#[must_use]
+pub fn basis(d: Vec3) -> [f32; 9] {
+    let (x, y, z) = (d.x, d.y, d.z);
+    [
+        0.282_095,
+        0.488_603 * y,
+        0.488_603 * z,
+        0.488_603 * x,
+        1.092_548 * x * y,
+        1.092_548 * y * z,
+        0.315_392 * (3.0 * z * z - 1.0),
+        1.092_548 * x * z,
+        0.546_274 * (x * x - y * y),
+    ]
+}
+
+/// Nine RGB coefficients of radiance.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Sh9 {
+    /// Coefficient `k` (RGB).
+    pub coeffs: [Vec3; 9],
+}
+
+const C1: f32 = 0.429_043;
+const C2: f32 = 0.511_664;
+const C3: f32 = 0.743_125;
+const C4: f32 = 0.886_227;
+const C5: f32 = 0.247_708;
+
+impl Sh9 {
+    /// Projects a map (solid-angle weighted, f64 sums).
+    #[must_use]
+    pub fn project(map: &dyn SphereMap) -> Sh9 {
+        let mut acc = [DVec3::ZERO; 9];
+        map.for_each_texel(&mut |d, o, c| {
+            let y = basis(d);
+            let c = c.as_dvec3() * f64::from(o);
+            for k in 0..9 {
+                acc[k] += c * f64::from(y[k]);
+            }
+        });
+        Sh9 { coeffs: acc.map(|v| v.as_vec3()) }
+    }
+
+    /// Irradiance at unit normal `n` by the Ramamoorthi-Hanrahan formula.
+    #[must_use]
+    pub fn irradiance(&self, n: Vec3) -> Vec3 {
+        let l = &self.coeffs;
+        let (x, y, z) = (n.x, n.y, n.z);
+        l[8] * (C1 * (x * x - y * y)) + l[6] * (C3 * z * z) + l[0] * C4 - l[6] * C5
+            + (l[4] * (x * y) + l[7] * (x * z) + l[5] * (y * z)) * (2.0 * C1)
+            + (l[3] * x + l[1] * y + l[2] * z) * (2.0 * C2)
+    }
+
+    /// Radiance reconstructed at `d` (band-limited): `sum_k L_k Y_k(d)`.
+    #[must_use]
+    pub fn radiance(&self, d: Vec3) -> Vec3 {
+        let y = basis(d);
+        (0..9).fold(Vec3::ZERO, |a, k| a + self.coeffs[k] * y[k])
+    }
+}

@@ -1,0 +1,286 @@
+//! Composition: closed forms, the two composers against each other, and
+//! properties.
+
+mod common;
+
+use common::sample;
+use gleam_core::clock::NoClock;
+use gleam_core::compose::fast::FastComposer;
+use gleam_core::compose::reference::ReferenceComposer;
+use gleam_core::compose::{ComposeError, ComposeParams, Composer};
+use gleam_core::cubemap::{texel_centre_coords, CubeGeometry, Face};
+use gleam_core::geom::{angle_between, fibonacci_sphere};
+use gleam_core::glam::Vec3;
+use gleam_core::light::dominant_light;
+use gleam_core::sampling::Sample;
+use gleam_core::sphere::CubeView;
+use proptest::prelude::*;
+
+const P: ComposeParams = ComposeParams { face_res: 16, radius: 2.0, sharpness: 0.0 };
+
+fn both() -> [Box<dyn Composer>; 2] {
+    [Box::new(ReferenceComposer::default()), Box::new(FastComposer::default())]
+}
+
+fn smooth(d: Vec3) -> Vec3 {
+    Vec3::new(1.0 + 0.5 * d.x, 1.0 + 0.3 * d.y, 1.0 - 0.4 * d.z)
+}
+
+#[test]
+fn constant_environment_composes_to_the_constant() {
+    let c = Vec3::new(0.25, 1.5, 3.0);
+    let samples: Vec<Sample> = fibonacci_sphere(300).into_iter().map(|d| sample(d, c)).collect();
+    for mut comp in both() {
+        let out = comp.compose(&samples, &P, &mut NoClock).expect("compose");
+        for t in &out.cubemap.texels {
+            assert_vec_close!(*t, c, 1e-5);
+        }
+    }
+}
+
+#[test]
+fn one_sample_fills_the_whole_map() {
+    let s = [sample(Vec3::new(0.3, 0.9, -0.2), Vec3::splat(7.0))];
+    for mut comp in both() {
+        let out = comp.compose(&s, &P, &mut NoClock).expect("compose");
+        for t in &out.cubemap.texels {
+            assert_vec_close!(*t, Vec3::splat(7.0), 1e-5);
+        }
+        assert!(out.coverage > 0.0 && out.coverage < 0.01);
+    }
+}
+
+#[test]
+fn one_bright_direction_is_the_dominant_light() {
+    let a = Vec3::new(-0.4, 0.7, 0.5).normalize();
+    let mut samples: Vec<Sample> = fibonacci_sphere(2000).into_iter().map(|d| sample(d, Vec3::splat(0.1))).collect();
+    for k in 0..5 {
+        let jitter = Vec3::new(0.01 * k as f32, 0.0, -0.01 * k as f32);
+        samples.push(sample(a + jitter, Vec3::splat(100.0)));
+    }
+    let geo = CubeGeometry::new(P.face_res);
+    for mut comp in both() {
+        let out = comp.compose(&samples, &P, &mut NoClock).expect("compose");
+        let l = dominant_light(&CubeView { map: &out.cubemap, geometry: &geo }).expect("light");
+        assert!(angle_between(l.direction, a).to_degrees() < 5.0, "light at {:?}, want {a:?}", l.direction);
+    }
+}
+
+#[test]
+fn exact_hit_wins() {
+    // A sample exactly on a texel centre sets that texel, whatever is nearby.
+    let res = 16;
+    let (sc, tc) = texel_centre_coords(5, 7, res);
+    let d = Face::PosZ.point(sc, tc).normalize();
+    let mut s = vec![sample(d, Vec3::splat(2.0))];
+    s.push(sample(Face::PosZ.point(sc + 0.05, tc), Vec3::splat(50.0)));
+    let p = ComposeParams { face_res: res, ..P };
+    for mut comp in both() {
+        let out = comp.compose(&s, &p, &mut NoClock).expect("compose");
+        let k = out.cubemap.index(Face::PosZ, 5, 7);
+        assert_vec_close!(out.cubemap.texels[k], Vec3::splat(2.0), 1e-4);
+    }
+}
+
+#[test]
+fn more_reliable_source_counts_more() {
+    // Two sources see the same directions with different values: the
+    // composed value is their reliability-weighted mean (the paper's override).
+    let dirs = fibonacci_sphere(3000);
+    let mut s = Vec::new();
+    for &d in &dirs {
+        s.push(Sample { reliability: 0.9, source: 1, ..sample(d, Vec3::splat(1.0)) });
+        s.push(Sample { reliability: 0.1, source: 2, ..sample(d, Vec3::splat(11.0)) });
+    }
+    for mut comp in both() {
+        let out = comp.compose(&s, &P, &mut NoClock).expect("compose");
+        for t in &out.cubemap.texels {
+            assert_vec_close!(*t, Vec3::splat(0.9 * 1.0 + 0.1 * 11.0), 1e-3);
+        }
+    }
+}
+
+#[test]
+fn sharper_samples_count_more_with_sharpness() {
+    let dirs = fibonacci_sphere(3000);
+    let mut s = Vec::new();
+    for &d in &dirs {
+        s.push(Sample { footprint_sr: 1e-3, ..sample(d, Vec3::splat(1.0)) });
+        s.push(Sample { footprint_sr: 4e-3, ..sample(d, Vec3::splat(11.0)) });
+    }
+    // gamma = 2: weights 16 : 1.
+    let p = ComposeParams { sharpness: 2.0, ..P };
+    let want = (16.0 * 1.0 + 11.0) / 17.0;
+    for mut comp in both() {
+        let out = comp.compose(&s, &p, &mut NoClock).expect("compose");
+        for t in &out.cubemap.texels {
+            assert_vec_close!(*t, Vec3::splat(want), 1e-3);
+        }
+    }
+}
+
+#[test]
+fn fast_matches_reference_away_from_seams() {
+    let samples: Vec<Sample> = fibonacci_sphere(4000).into_iter().map(|d| sample(d, smooth(d))).collect();
+    let p = ComposeParams { face_res: 32, ..P };
+    let r = ReferenceComposer::default().compose(&samples, &p, &mut NoClock).expect("reference");
+    let f = FastComposer::default().compose(&samples, &p, &mut NoClock).expect("fast");
+    let res = 32;
+    let mut compared = 0;
+    for face in Face::ALL {
+        for j in 3..res - 3 {
+            for i in 3..res - 3 {
+                let k = r.cubemap.index(face, i, j);
+                if r.reached[k] {
+                    assert!(f.reached[k]);
+                    let (a, b) = (r.cubemap.texels[k], f.cubemap.texels[k]);
+                    assert!((a - b).abs().max_element() <= 1e-4 * a.max_element(), "texel {k}: {a:?} vs {b:?}");
+                    compared += 1;
+                }
+            }
+        }
+    }
+    assert!(compared > 3000, "compared {compared}");
+}
+
+#[test]
+fn fast_is_seam_aware() {
+    // Dense samples of a smooth field: the fast map across each face edge is
+    // as accurate as in the interior; the reference (own face only) is not
+    // worse than the field's step across one texel plus its own error.
+    let samples: Vec<Sample> = fibonacci_sphere(6000).into_iter().map(|d| sample(d, smooth(d))).collect();
+    let p = ComposeParams { face_res: 32, ..P };
+    let geo = CubeGeometry::new(32);
+    for (name, mut comp) in
+        [("reference", Box::new(ReferenceComposer::default()) as Box<dyn Composer>), ("fast", Box::new(FastComposer::default()))]
+    {
+        let out = comp.compose(&samples, &p, &mut NoClock).expect("compose");
+        let mut worst_edge = 0.0f32;
+        for face in Face::ALL {
+            for t in 0..32 {
+                for (i, j) in [(0, t), (31, t), (t, 0), (t, 31)] {
+                    let k = out.cubemap.index(face, i, j);
+                    let err = (out.cubemap.texels[k] - smooth(geo.dirs[k])).abs().max_element();
+                    worst_edge = worst_edge.max(err);
+                }
+            }
+        }
+        // The field changes by at most 0.5 * (texel angle ~ 0.05 rad) per texel.
+        if name == "fast" {
+            assert!(worst_edge < 0.03, "{name}: worst edge error {worst_edge}");
+        }
+        assert!(worst_edge < 0.2, "{name}: worst edge error {worst_edge}");
+    }
+}
+
+#[test]
+fn many_samples_on_one_texel_accumulate_accurately() {
+    // 100 000 samples near one texel centre with values 1..=100000: the fast
+    // composer's f64 sums give the weighted mean to ~1e-7 relative.
+    let res = 8;
+    let (sc, tc) = texel_centre_coords(3, 3, res);
+    let mut s = Vec::new();
+    let mut num = 0.0f64;
+    let mut den = 0.0f64;
+    for k in 0..100_000u32 {
+        let off = 0.001 + 0.3 * ((k % 97) as f32 / 97.0);
+        let p = Face::NegY.point(sc + off * 2.0 / res as f32, tc);
+        let v = 1.0 + k as f32;
+        let x = sample(p, Vec3::splat(v));
+        // Weight 1 / d with d the texel-unit distance, as the composer computes it.
+        let px = (sc + off * 2.0 / res as f32 + 1.0) * 0.5 * res as f32;
+        let d = f64::from((3.5 - px).abs());
+        num += f64::from(v) / d;
+        den += 1.0 / d;
+        s.push(x);
+    }
+    let want = (num / den) as f32;
+    let out =
+        FastComposer::default().compose(&s, &ComposeParams { face_res: res, radius: 1.0, sharpness: 0.0 }, &mut NoClock).expect("compose");
+    let k = out.cubemap.index(Face::NegY, 3, 3);
+    let got = out.cubemap.texels[k].x;
+    assert!(((got - want) / want).abs() < 1e-5, "got {got}, f64 reference {want}");
+}
+
+#[test]
+fn samples_on_one_face_cover_a_sixth() {
+    let samples: Vec<Sample> =
+        fibonacci_sphere(20_000).into_iter().filter(|d| d.z > d.x.abs() && d.z > d.y.abs()).map(|d| sample(d, Vec3::ONE)).collect();
+    let r = ReferenceComposer::default().compose(&samples, &P, &mut NoClock).expect("compose");
+    assert!((r.coverage - 1.0 / 6.0).abs() < 0.01, "reference coverage {}", r.coverage);
+    // The fast composer also reaches the band of radius 2 texels across the
+    // four edges: at most 4 x 2 x 16 texels more out of 16².
+    let f = FastComposer::default().compose(&samples, &P, &mut NoClock).expect("compose");
+    assert!(f.coverage > 1.0 / 6.0 && f.coverage < (1.0 + 4.0 * 2.0 * 16.0 / 256.0) / 6.0 + 0.01, "fast coverage {}", f.coverage);
+    for t in r.cubemap.texels.iter().chain(&f.cubemap.texels) {
+        assert_vec_close!(*t, Vec3::ONE, 1e-5);
+    }
+}
+
+#[test]
+fn errors_are_clear() {
+    let s = [sample(Vec3::Y, Vec3::ONE)];
+    for mut comp in both() {
+        assert_eq!(comp.compose(&[], &P, &mut NoClock), Err(ComposeError::NoSamples));
+        assert_eq!(comp.compose(&s, &ComposeParams { face_res: 0, ..P }, &mut NoClock), Err(ComposeError::FaceRes(0)));
+        assert_eq!(comp.compose(&s, &ComposeParams { radius: 0.5, ..P }, &mut NoClock), Err(ComposeError::Radius(0.5)));
+        assert!(matches!(comp.compose(&s, &ComposeParams { radius: f32::NAN, ..P }, &mut NoClock), Err(ComposeError::Radius(_))));
+    }
+}
+
+#[test]
+fn invalid_samples_are_skipped() {
+    let mut s = vec![sample(Vec3::Y, Vec3::ONE)];
+    s.push(Sample { radiance: Vec3::splat(f32::NAN), ..sample(Vec3::X, Vec3::ONE) });
+    s.push(Sample { dir: Vec3::new(2.0, 0.0, 0.0), ..sample(Vec3::X, Vec3::ONE) });
+    for mut comp in both() {
+        let out = comp.compose(&s, &P, &mut NoClock).expect("compose");
+        assert!(out.cubemap.texels.iter().all(|&t| t == Vec3::ONE));
+    }
+}
+
+fn arb_samples() -> impl Strategy<Value = Vec<Sample>> {
+    proptest::collection::vec(((-1.0f32..1.0), (-1.0f32..1.0), (-1.0f32..1.0), (0.0f32..10.0), (0.01f32..1.0)), 1..200).prop_map(|v| {
+        v.into_iter()
+            .filter_map(|(x, y, z, l, r)| {
+                let d = Vec3::new(x, y, z).try_normalize()?;
+                Some(Sample { reliability: r, ..sample(d, Vec3::new(l, 0.5 * l, 1.0)) })
+            })
+            .collect()
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn composition_does_not_depend_on_sample_order(mut s in arb_samples(), seed in 0u64..1000) {
+        prop_assume!(!s.is_empty());
+        let p = ComposeParams { face_res: 12, ..P };
+        let a = FastComposer::default().compose(&s, &p, &mut NoClock).expect("compose");
+        let ar = ReferenceComposer::default().compose(&s, &p, &mut NoClock).expect("compose");
+        // A deterministic shuffle.
+        let n = s.len();
+        let mut x = seed;
+        for i in (1..n).rev() {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s.swap(i, (x >> 33) as usize % (i + 1));
+        }
+        let b = FastComposer::default().compose(&s, &p, &mut NoClock).expect("compose");
+        let br = ReferenceComposer::default().compose(&s, &p, &mut NoClock).expect("compose");
+        for (u, v) in a.cubemap.texels.iter().zip(&b.cubemap.texels) {
+            prop_assert!((*u - *v).abs().max_element() <= 1e-5 * (1.0 + u.max_element()), "fast {u:?} vs {v:?}");
+        }
+        for (u, v) in ar.cubemap.texels.iter().zip(&br.cubemap.texels) {
+            // The reference's nearest fill picks the first of equidistant samples; compare where reached.
+            prop_assert!(u.is_finite() && v.is_finite());
+        }
+        for (k, (u, v)) in ar.cubemap.texels.iter().zip(&br.cubemap.texels).enumerate() {
+            if ar.reached[k] {
+                prop_assert!((*u - *v).abs().max_element() <= 1e-4 * (1.0 + u.max_element()), "reference {u:?} vs {v:?}");
+            }
+        }
+        for t in &a.cubemap.texels {
+            prop_assert!(t.is_finite() && t.min_element() >= 0.0);
+        }
+    }
+}

@@ -1,0 +1,174 @@
+//! Radiance sampling, reliability and synthetic capture.
+
+mod common;
+
+use gleam_core::capture::{capture, CaptureOptions};
+use gleam_core::geom::angle_between;
+use gleam_core::glam::{DVec3, Vec3};
+use gleam_core::reliability::Reliability;
+use gleam_core::sampling::{deviation_floor, sample_view, SampleOrder, SamplingError, SamplingOptions};
+use gleam_core::sphere::EquirectMap;
+use gleam_core::view::{RgbImage, ViewMeta};
+use proptest::prelude::*;
+use std::f32::consts::PI;
+
+fn view(az: f64, el: f64, dist: f64) -> ViewMeta {
+    ViewMeta::looking_at_probe(320, 240, 50.0, DVec3::ZERO, 0.03, az, el, dist)
+}
+
+fn opts(budget: usize, order: SampleOrder) -> SamplingOptions {
+    SamplingOptions { budget, order, reliability: Reliability::PoseSensitivity, source: 3 }
+}
+
+#[test]
+fn centre_pixel_reflects_back_at_the_camera() {
+    let meta = view(30.0, 20.0, 0.4);
+    let img = RgbImage::filled(320, 240, Vec3::ONE);
+    let (s, _) = sample_view(&img, &meta, &opts(1, SampleOrder::CentreFirst)).expect("sample");
+    assert_eq!(s.len(), 1);
+    let to_camera = (meta.translation - meta.probe_center).normalize().as_vec3();
+    // The first centre-first sample is within a pixel of the centre: dev < 2 / R_px.
+    assert!(angle_between(s[0].dir, to_camera) < 2.0 * deviation_floor(&meta) * 2.0, "{:?} vs {to_camera:?}", s[0].dir);
+    assert_close!(s[0].reliability, 1.0, 1e-3);
+    assert_eq!(s[0].source, 3);
+}
+
+#[test]
+fn budget_larger_than_footprint_takes_every_ball_pixel() {
+    let meta = view(0.0, 0.0, 0.3);
+    let img = RgbImage::filled(320, 240, Vec3::ONE);
+    let (all, st) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+    assert_eq!(all.len(), st.footprint);
+    assert!(st.footprint > 1000, "footprint {}", st.footprint);
+    // The ball's image area is about pi R_px²: R_px = f tan(asin(r / d)).
+    let f = meta.intrinsics.fx;
+    let rpx = f * (0.03f64 / 0.3).asin().tan();
+    let area = std::f64::consts::PI * rpx * rpx;
+    assert!((st.footprint as f64 - area).abs() < 0.05 * area, "{} vs {area}", st.footprint);
+}
+
+#[test]
+fn footprints_tile_the_sphere_in_the_orthographic_limit() {
+    // A mirror ball maps a beam of cross-section dA to 4 dA / R²: far away, the
+    // footprints of all ball pixels add up to the whole sphere (4 pi) minus the
+    // thin cap hidden behind the ball.
+    let meta = ViewMeta::looking_at_probe(400, 400, 1.0, DVec3::ZERO, 0.03, 10.0, 10.0, 10.0);
+    let img = RgbImage::filled(400, 400, Vec3::ONE);
+    let (s, _) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::CentreFirst)).expect("sample");
+    let total: f64 = s.iter().map(|x| f64::from(x.footprint_sr)).sum();
+    let four_pi = 4.0 * std::f64::consts::PI;
+    assert!((total - four_pi).abs() < 0.02 * four_pi, "sum of footprints {total} vs 4 pi");
+}
+
+#[test]
+fn centre_first_takes_the_most_central_pixels() {
+    let meta = view(0.0, 0.0, 0.3);
+    let img = RgbImage::filled(320, 240, Vec3::ONE);
+    let (s, _) = sample_view(&img, &meta, &opts(200, SampleOrder::CentreFirst)).expect("sample");
+    let to_camera = (meta.translation - meta.probe_center).normalize().as_vec3();
+    let worst = s.iter().map(|x| angle_between(x.dir, to_camera)).fold(0.0f32, f32::max);
+    // 200 of ~3000 pixels: a disc of radius sqrt(200 / pi) px around the centre.
+    assert!(worst < 0.6, "the outermost centre-first sample is {worst} rad from the centre");
+}
+
+#[test]
+fn stratified_budget_spreads_over_the_ball() {
+    let meta = view(0.0, 0.0, 0.3);
+    let img = RgbImage::filled(320, 240, Vec3::ONE);
+    let (s, st) = sample_view(&img, &meta, &opts(200, SampleOrder::Stratified)).expect("sample");
+    let to_camera = (meta.translation - meta.probe_center).normalize().as_vec3();
+    let worst = s.iter().map(|x| angle_between(x.dir, to_camera)).fold(0.0f32, f32::max);
+    assert!(worst > 2.5, "a stratified subset reaches the rim, got {worst}");
+    // Thinned samples stand for more solid angle: footprint x (footprint / budget).
+    let (all, _) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+    let sum_all: f32 = all.iter().map(|x| x.footprint_sr).sum();
+    let sum_sub: f32 = s.iter().map(|x| x.footprint_sr).sum();
+    assert!((sum_sub - sum_all).abs() < 0.1 * sum_all, "{sum_sub} vs {sum_all} ({} of {})", s.len(), st.footprint);
+}
+
+#[test]
+fn size_mismatch_is_an_error() {
+    let meta = view(0.0, 0.0, 0.3);
+    let img = RgbImage::filled(100, 100, Vec3::ONE);
+    let e = sample_view(&img, &meta, &opts(10, SampleOrder::Stratified)).expect_err("mismatch");
+    assert_eq!(e, SamplingError::SizeMismatch { image_w: 100, image_h: 100, meta_w: 320, meta_h: 240 });
+}
+
+#[test]
+fn reliability_models() {
+    let floor = 0.01;
+    // Paper: 2 pi / dev, clamped at the floor; finite at 0.
+    assert_close!(Reliability::Paper.score(0.0, floor), 2.0 * PI / floor, 1e-3);
+    assert_close!(Reliability::Paper.score(PI, floor), 2.0, 1e-6);
+    assert_close!(Reliability::Paper.score(1.0, floor), 2.0 * PI, 1e-6);
+    // Pose sensitivity: cos²(dev / 2).
+    assert_close!(Reliability::PoseSensitivity.score(0.0, floor), 1.0, 0.0);
+    assert_close!(Reliability::PoseSensitivity.score(PI / 2.0, floor), 0.5, 1e-6);
+    assert!(Reliability::PoseSensitivity.score(PI, floor) > 0.0);
+    for m in Reliability::ALL {
+        for dev in [f32::NAN, f32::INFINITY, -1.0, 0.0, 1.0, 4.0] {
+            let r = m.score(dev, floor);
+            assert!(r.is_finite() && r > 0.0, "{m:?} at {dev}: {r}");
+        }
+    }
+}
+
+#[test]
+fn capture_of_a_constant_environment_is_constant() {
+    let env = EquirectMap::filled(64, 32, Vec3::new(0.5, 1.0, 2.0));
+    let meta = view(45.0, 30.0, 0.35);
+    let c = capture(&env, &meta, &CaptureOptions::default());
+    for p in &c.image.pixels {
+        assert_vec_close!(*p, Vec3::new(0.5, 1.0, 2.0), 1e-5);
+    }
+    // 8-bit with exposure 0.4: values round-trip within the 8-bit step; 2.0 * 0.4 < 1, no clipping.
+    let c8 = capture(&env, &meta, &CaptureOptions { ldr_exposure: Some(0.4), ..CaptureOptions::default() });
+    assert!(c8.image.clipped.is_empty());
+    let p = c8.image.pixels[0];
+    assert_close!(p.z, 2.0, 2.0 * 0.01);
+    // Exposure 1: 2.0 clips at 255 and is marked.
+    let c8 = capture(&env, &meta, &CaptureOptions { ldr_exposure: Some(1.0), ..CaptureOptions::default() });
+    assert!(c8.image.clipped.iter().all(|&c| c));
+}
+
+#[test]
+fn captured_ball_sees_the_environment_in_the_reflected_direction() {
+    // Bright only where y > 0.5 (the sky). Samples whose direction is well inside
+    // the sky must be bright, well outside dark; mixed pixels at the border are
+    // averages of both.
+    let env = EquirectMap::from_fn(256, 128, |d| if d.y > 0.5 { Vec3::ONE } else { Vec3::ZERO });
+    let meta = view(10.0, 15.0, 0.3);
+    let c = capture(&env, &meta, &CaptureOptions::default());
+    let (s, _) = sample_view(&c.image, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+    let mut checked = 0;
+    for x in &s {
+        if x.dir.y > 0.6 {
+            assert!(x.radiance.x > 0.5, "{:?} -> {:?}", x.dir, x.radiance);
+            checked += 1;
+        } else if x.dir.y < 0.4 && x.reliability > 0.2 {
+            assert!(x.radiance.x < 0.5, "{:?} -> {:?}", x.dir, x.radiance);
+            checked += 1;
+        }
+    }
+    assert!(checked > 1000);
+}
+
+fn arb_view() -> impl Strategy<Value = ViewMeta> {
+    (0.0f64..360.0, -80.0f64..80.0, 0.1f64..3.0, 20.0f64..100.0)
+        .prop_map(|(az, el, d, fov)| ViewMeta::looking_at_probe(96, 72, fov, DVec3::new(0.1, 0.2, -0.3), 0.03, az, el, d))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    #[test]
+    fn samples_are_unit_finite_and_reliable(meta in arb_view()) {
+        let img = RgbImage::filled(96, 72, Vec3::ONE);
+        let (s, st) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::CentreFirst)).expect("sample");
+        prop_assert_eq!(s.len(), st.footprint);
+        for x in &s {
+            prop_assert!((x.dir.length() - 1.0).abs() < 1e-5);
+            prop_assert!(x.reliability > 0.0 && x.reliability <= 1.0);
+            prop_assert!(x.footprint_sr.is_finite() && x.footprint_sr > 0.0);
+        }
+    }
+}

@@ -1,0 +1,332 @@
+//! `gleam-peer unwrap`: views in, one composed map out.
+
+use crate::files::{self, FileError, LoadedView};
+use crate::InstantClock;
+use gleam_core::baseline::plain_unwrap;
+use gleam_core::compose::{ComposeError, ComposerKind};
+use gleam_core::estimate::{Estimate, Estimator, Quality};
+use gleam_core::light::DominantLight;
+use gleam_core::metrics::{ErrorMetrics, GroundTruth, GroundTruthError, COMPARISON_WIDTH};
+use gleam_core::policy::{Policy, PolicyError};
+use gleam_core::sampling::{sample_view, SampleOrder, SamplingError, SamplingOptions, SamplingStats};
+use gleam_core::sh::Sh9;
+use gleam_core::sphere::EquirectMap;
+use gleam_core::store::{Batch, SampleStore, StoreStats};
+use gleam_core::view::SanitizeReport;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What `unwrap` was asked to do.
+#[derive(Debug, Clone)]
+pub struct UnwrapOptions {
+    /// `(image, metadata)` of each view.
+    pub views: Vec<(PathBuf, PathBuf)>,
+    /// The policy (validated before use).
+    pub policy: Policy,
+    /// Which composer.
+    pub composer: ComposerKind,
+    /// Output equirectangular EXR.
+    pub out: PathBuf,
+    /// Its width (height is half).
+    pub width: usize,
+    /// Optional SH JSON output.
+    pub sh: Option<PathBuf>,
+    /// Optional tone-mapped PNG preview.
+    pub preview: Option<PathBuf>,
+    /// Optional true environment map, to report ground-truth error.
+    pub truth: Option<PathBuf>,
+}
+
+/// Why `unwrap` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum UnwrapError {
+    /// No view was given.
+    #[error("no views given (use --view IMAGE:META, once per view)")]
+    NoViews,
+    /// The output width is out of range.
+    #[error("--width {0} is out of range (2 to 16384, even)")]
+    Width(usize),
+    /// The policy is invalid.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    /// A file could not be read or written.
+    #[error(transparent)]
+    File(#[from] FileError),
+    /// A view's image does not match its metadata.
+    #[error("view {index}: {source}")]
+    Sampling {
+        /// The view's position on the command line (0-based).
+        index: usize,
+        /// What is wrong.
+        source: SamplingError,
+    },
+    /// Composition failed (no view saw the probe).
+    #[error("composition failed: {0} (did any view see the probe?)")]
+    Compose(#[from] ComposeError),
+    /// The true map is unusable for comparison.
+    #[error("{path}: {source}")]
+    Truth {
+        /// The true map.
+        path: PathBuf,
+        /// What is wrong.
+        source: GroundTruthError,
+    },
+}
+
+/// Per view.
+#[derive(Debug, Clone, Serialize)]
+pub struct ViewReport {
+    /// Image file.
+    pub image: PathBuf,
+    /// Sampling counts.
+    pub sampling: SamplingStats,
+    /// Bad values replaced while reading.
+    pub sanitized: SanitizeReport,
+}
+
+/// Stage times outside composition, milliseconds.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct IoTimes {
+    /// Reading the views.
+    pub read_ms: f64,
+    /// Radiance sampling.
+    pub sample_ms: f64,
+    /// Resampling to equirectangular and writing the outputs.
+    pub write_ms: f64,
+}
+
+/// Everything `unwrap` reports (printed as text, or JSON with `--json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct UnwrapReport {
+    /// The policy used.
+    pub policy: Policy,
+    /// The composer used.
+    pub composer: &'static str,
+    /// Per view.
+    pub views: Vec<ViewReport>,
+    /// What the sample store accepted and dropped.
+    pub store: StoreStats,
+    /// Quality factors and composition stage times.
+    pub quality: Quality,
+    /// Other stage times.
+    pub io_times: IoTimes,
+    /// Dominant light.
+    pub light: Option<DominantLight>,
+    /// SH coefficients.
+    pub sh: Sh9,
+    /// Ground-truth error, with `--truth`.
+    pub error: Option<ErrorMetrics>,
+    /// Ground-truth error of the plain unwrap of the same views, with `--truth`.
+    pub plain_unwrap_error: Option<ErrorMetrics>,
+    /// Files written.
+    pub outputs: Vec<PathBuf>,
+}
+
+/// Samples, stores and composes loaded views: the in-memory heart of
+/// `unwrap`. Each view is its own source (its index); `now` is the latest
+/// view's timestamp.
+pub fn estimate_views(
+    views: &[LoadedView],
+    policy: &Policy,
+    composer: ComposerKind,
+) -> Result<(Estimate, Vec<SamplingStats>, StoreStats, f64), UnwrapError> {
+    policy.validate()?;
+    let t0 = Instant::now();
+    let now = views.iter().map(|v| v.meta.timestamp_ms).max().unwrap_or(0);
+    let mut store = SampleStore::new(policy.store_config());
+    let mut stats = Vec::new();
+    for (index, v) in views.iter().enumerate() {
+        let opts =
+            SamplingOptions { budget: policy.samples_per_list, order: policy.order, reliability: policy.reliability, source: index as u32 };
+        let (samples, st) = sample_view(&v.image, &v.meta, &opts).map_err(|source| UnwrapError::Sampling { index, source })?;
+        stats.push(st);
+        let batch = Batch { source: index as u32, timestamp_ms: v.meta.timestamp_ms, samples };
+        if let Err(e) = store.handle_batch(batch, now) {
+            tracing::warn!("view {index}: {e}; its samples are not used");
+        }
+    }
+    let sample_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut live = Vec::new();
+    store.live_samples(now, &mut live);
+    let mut est = Estimator::new(*policy, composer);
+    let estimate = est.estimate(&live, now, &mut InstantClock::new())?;
+    Ok((estimate, stats, store.stats(), sample_ms))
+}
+
+/// Runs `unwrap`.
+pub fn run(opts: &UnwrapOptions) -> Result<UnwrapReport, UnwrapError> {
+    if opts.views.is_empty() {
+        return Err(UnwrapError::NoViews);
+    }
+    if !(2..=16_384).contains(&opts.width) || opts.width % 2 != 0 {
+        return Err(UnwrapError::Width(opts.width));
+    }
+    opts.policy.validate()?;
+    let t0 = Instant::now();
+    let mut loaded = Vec::new();
+    for (img, meta) in &opts.views {
+        loaded.push(files::read_view(img, meta)?);
+    }
+    let truth = match &opts.truth {
+        Some(p) => {
+            let (map, _) = files::read_env_map(p)?;
+            Some(GroundTruth::new(map, COMPARISON_WIDTH).map_err(|source| UnwrapError::Truth { path: p.clone(), source })?)
+        }
+        None => None,
+    };
+    let read_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let (estimate, sampling, store, sample_ms) = estimate_views(&loaded, &opts.policy, opts.composer)?;
+    let t1 = Instant::now();
+    let map = EquirectMap::from_cubemap(&estimate.composition.cubemap, opts.width);
+    let mut outputs = vec![opts.out.clone()];
+    files::write_exr(&opts.out, map.width, map.height, &map.pixels)?;
+    if let Some(p) = &opts.sh {
+        files::write_json(p, &ShFile::new(&estimate.sh))?;
+        outputs.push(p.clone());
+    }
+    if let Some(p) = &opts.preview {
+        files::write_png_srgb8(p, map.width, map.height, &files::preview_srgb8(&map.pixels))?;
+        outputs.push(p.clone());
+    }
+    let write_ms = t1.elapsed().as_secs_f64() * 1e3;
+    let (error, plain_unwrap_error) = match &truth {
+        Some(t) => {
+            let views: Vec<_> = loaded.iter().map(|v| (&v.image, &v.meta)).collect();
+            let plain = plain_unwrap(&views, t.reduced.width);
+            (Some(t.evaluate_cubemap(&estimate.composition.cubemap)), Some(t.evaluate_reduced(&plain)))
+        }
+        None => (None, None),
+    };
+    Ok(UnwrapReport {
+        policy: opts.policy,
+        composer: opts.composer.name(),
+        views: opts
+            .views
+            .iter()
+            .zip(&sampling)
+            .zip(&loaded)
+            .map(|(((img, _), s), l)| ViewReport { image: img.clone(), sampling: *s, sanitized: l.sanitized })
+            .collect(),
+        store,
+        quality: estimate.quality.clone(),
+        io_times: IoTimes { read_ms, sample_ms, write_ms },
+        light: estimate.light,
+        sh: estimate.sh,
+        error,
+        plain_unwrap_error,
+        outputs,
+    })
+}
+
+/// The SH JSON file: conventions stated in the file itself.
+#[derive(Debug, Clone, Serialize)]
+pub struct ShFile {
+    /// How to read `coefficients`.
+    pub convention: &'static str,
+    /// Nine RGB coefficients, index `l (l + 1) + m`.
+    pub coefficients: Vec<[f32; 3]>,
+}
+
+impl ShFile {
+    /// From coefficients.
+    #[must_use]
+    pub fn new(sh: &Sh9) -> ShFile {
+        ShFile {
+            convention: "real SH of radiance, order 2, index l(l+1)+m, basis on world axes (+Y up): \
+                         Y00=0.282095, Y1-1=0.488603y, Y10=0.488603z, Y11=0.488603x, Y2-2=1.092548xy, \
+                         Y2-1=1.092548yz, Y20=0.315392(3z^2-1), Y21=1.092548xz, Y22=0.546274(x^2-y^2); \
+                         irradiance by Ramamoorthi-Hanrahan 2001",
+            coefficients: sh.coeffs.iter().map(|c| c.to_array()).collect(),
+        }
+    }
+}
+
+/// Human-readable report.
+#[must_use]
+pub fn format_report(r: &UnwrapReport) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let p = &r.policy;
+    let _ = writeln!(
+        s,
+        "policy: {} samples/list, age {} ms, face {} px, radius {} texels, reliability {}, order {}; composer {}",
+        p.samples_per_list,
+        p.max_age_ms,
+        p.face_res,
+        p.radius,
+        p.reliability.name(),
+        match p.order {
+            SampleOrder::CentreFirst => "centre-first",
+            SampleOrder::Stratified => "stratified",
+        },
+        r.composer
+    );
+    for (k, v) in r.views.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "view {k} ({}): {} ball pixels, {} samples ({} clipped), {} bad values replaced",
+            v.image.display(),
+            v.sampling.footprint,
+            v.sampling.emitted,
+            v.sampling.clipped,
+            v.sanitized.total()
+        );
+    }
+    let st = &r.store;
+    let _ = writeln!(
+        s,
+        "store: {} accepted, {} stale, {} invalid, {} evicted",
+        st.accepted, st.rejected_stale, st.rejected_invalid, st.evicted
+    );
+    let q = &r.quality;
+    let per: Vec<String> = q.per_source.iter().map(|(k, v)| format!("{k}:{v}")).collect();
+    let _ = writeln!(
+        s,
+        "quality: coverage {:.1}%, freshness {} ms, {} samples used (per source {})",
+        q.coverage * 100.0,
+        q.freshness_ms,
+        q.samples_used,
+        per.join(" ")
+    );
+    let t = &q.times;
+    let io = &r.io_times;
+    let _ = writeln!(
+        s,
+        "time (ms): read {:.2}, sample {:.2}, splat {:.3}, resolve {:.3}, fill {:.3}, sh {:.3}, light {:.3}, write {:.2}",
+        io.read_ms, io.sample_ms, t.splat_ms, t.resolve_ms, t.fill_ms, t.sh_ms, t.light_ms, io.write_ms
+    );
+    if let Some(l) = &r.light {
+        let _ = writeln!(
+            s,
+            "dominant light: direction ({:.3}, {:.3}, {:.3}), colour ({:.3}, {:.3}, {:.3}), intensity {:.4}, contrast {:.1}",
+            l.direction.x, l.direction.y, l.direction.z, l.colour.x, l.colour.y, l.colour.z, l.intensity, l.contrast
+        );
+    }
+    for (name, e) in [("gleam", &r.error), ("plain unwrap", &r.plain_unwrap_error)] {
+        if let Some(e) = e {
+            let _ = writeln!(
+                s,
+                "error vs truth ({name}): rmse/mean {:.4}, log rmse {:.4}, sh irradiance max rel {:.4}, light angle {:.2} deg",
+                e.rmse_rel, e.log_rmse, e.sh_max_rel, e.light_angle_deg
+            );
+        }
+    }
+    let outs: Vec<String> = r.outputs.iter().map(|p| p.display().to_string()).collect();
+    let _ = writeln!(s, "wrote: {}", outs.join(", "));
+    s
+}
+
+/// Splits `IMAGE:META` at its last colon.
+pub fn parse_view_arg(arg: &str) -> Result<(PathBuf, PathBuf), String> {
+    match arg.rsplit_once(':') {
+        Some((img, meta)) if !img.is_empty() && !meta.is_empty() => Ok((PathBuf::from(img), PathBuf::from(meta))),
+        _ => Err(format!("`{arg}` is not IMAGE:META (an image path and a metadata path joined by ':')")),
+    }
+}
+
+/// The default metadata path of an image: same stem, `.json`.
+#[must_use]
+pub fn meta_path_for(image: &Path) -> PathBuf {
+    image.with_extension("json")
+}

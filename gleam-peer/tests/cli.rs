@@ -1,0 +1,271 @@
+//! The `gleam-peer` command as a user runs it: render views, unwrap them,
+//! read the outputs back; and every kind of bad input gives a clear error
+//! naming what was wrong, never a panic.
+
+use gleam_core::glam::Vec3;
+use gleam_peer::files;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gleam-peer"))
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).env("RUST_LOG", "warn").output().expect("the binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn shared_maps() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/envmaps");
+    if p.join("lab.exr").exists() {
+        Some(p)
+    } else {
+        eprintln!("skipping: ../shared/data/envmaps is not present");
+        None
+    }
+}
+
+fn render(dir: &Path, name: &str, extra: &[&str]) -> (PathBuf, PathBuf) {
+    let prefix = dir.join(name);
+    let mut args = vec!["render", "--out", prefix.to_str().expect("utf-8"), "--width", "160", "--height", "120"];
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    assert!(o.status.success(), "render failed: {}", text(&o));
+    let img = if extra.contains(&"--ldr-exposure") { prefix.with_extension("png") } else { prefix.with_extension("exr") };
+    (img, prefix.with_extension("json"))
+}
+
+#[test]
+fn render_then_unwrap_multi_view_with_json_report() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let a = render(dir.path(), "a", &["--azimuth", "0", "--distance", "0.3"]);
+    let b = render(dir.path(), "b", &["--azimuth", "180", "--elevation", "-10", "--distance", "0.3"]);
+    let c = render(dir.path(), "c", &["--azimuth", "90", "--ldr-exposure", "2", "--distance", "0.3"]);
+    let out = dir.path().join("map.exr");
+    let sh = dir.path().join("sh.json");
+    let view = |p: &(PathBuf, PathBuf)| format!("{}:{}", p.0.display(), p.1.display());
+    let (va, vb, vc) = (view(&a), view(&b), view(&c));
+    let o = run(&[
+        "unwrap",
+        "--view",
+        &va,
+        "--view",
+        &vb,
+        "--view",
+        &vc,
+        "--policy",
+        "MV5",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--width",
+        "128",
+        "--sh",
+        sh.to_str().expect("utf-8"),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("coverage") && stdout.contains("splat"), "{stdout}");
+    let last = stdout.lines().last().expect("a last line");
+    let report: serde_json::Value = serde_json::from_str(last).expect("the last line is JSON");
+    assert_eq!(report["views"].as_array().map(Vec::len), Some(3));
+    assert_eq!(report["quality"]["per_source"].as_object().map(|m| m.len()), Some(3));
+    assert!(report["quality"]["coverage"].as_f64().is_some_and(|c| c > 0.5 && c <= 1.0));
+    assert!(report["quality"]["times"]["splat_ms"].as_f64().is_some());
+    // The map reads back as a 128 x 64 float EXR, finite and non-negative.
+    let l = files::read_float_image(&out).expect("output reads back");
+    assert_eq!((l.image.width, l.image.height), (128, 64));
+    assert!(l.image.pixels.iter().all(|p| p.is_finite() && p.min_element() >= 0.0));
+    assert_eq!(l.sanitized.total(), 0);
+    let shj: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sh).expect("sh file")).expect("sh json");
+    assert_eq!(shj["coefficients"].as_array().map(Vec::len), Some(9));
+}
+
+#[test]
+fn unwrap_reports_ground_truth_error_on_a_real_dwab_map() {
+    let Some(maps) = shared_maps() else { return };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let env = maps.join("lab.exr");
+    let env_s = env.to_str().expect("utf-8");
+    let a = render(dir.path(), "a", &["--env", env_s, "--azimuth", "30"]);
+    let b = render(dir.path(), "b", &["--env", env_s, "--azimuth", "210"]);
+    let out = dir.path().join("map.exr");
+    let o = run(&[
+        "unwrap",
+        "--view",
+        &format!("{}:{}", a.0.display(), a.1.display()),
+        "--view",
+        &format!("{}:{}", b.0.display(), b.1.display()),
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--truth",
+        env_s,
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let last = String::from_utf8_lossy(&o.stdout).lines().last().map(str::to_string).expect("json");
+    let r: serde_json::Value = serde_json::from_str(&last).expect("json");
+    let log = r["error"]["log_rmse"].as_f64().expect("log rmse");
+    assert!(log.is_finite() && log > 0.0 && log < 1.0, "log rmse {log}");
+}
+
+#[test]
+fn reading_a_real_map_counts_and_clamps_negative_values() {
+    let Some(maps) = shared_maps() else { return };
+    // esplanade.exr holds values from -2.77e3 to 2.09e4 (README of the maps).
+    let (map, rep) = files::read_env_map(&maps.join("esplanade.exr")).expect("DWAB map reads");
+    assert_eq!((map.width, map.height), (512, 256));
+    assert!(rep.negative > 0, "the real file has negative values");
+    assert!(map.pixels.iter().all(|p| p.is_finite() && p.min_element() >= 0.0));
+    let peak = map.pixels.iter().map(|p| (p.x + p.y + p.z) / 3.0).fold(0.0f32, f32::max);
+    assert!(peak > 1e4, "peak {peak}");
+}
+
+#[test]
+fn nan_and_infinite_pixels_are_replaced_and_counted() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (img, meta) = render(dir.path(), "v", &[]);
+    let mut l = files::read_float_image(&img).expect("read");
+    let n = l.image.pixels.len();
+    for k in (0..n).step_by(7) {
+        l.image.pixels[k] = Vec3::new(f32::NAN, f32::INFINITY, -1.0);
+    }
+    files::write_exr(&img, l.image.width, l.image.height, &l.image.pixels).expect("write");
+    let out = dir.path().join("map.exr");
+    let o = run(&["unwrap", "--view", &format!("{}:{}", img.display(), meta.display()), "--out", out.to_str().expect("utf-8"), "--json"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(t.contains("replaced") && t.contains("v.exr"), "a warning names the file: {t}");
+    let last = String::from_utf8_lossy(&o.stdout).lines().last().map(str::to_string).expect("json");
+    let r: serde_json::Value = serde_json::from_str(&last).expect("json");
+    let bad = r["views"][0]["sanitized"]["non_finite"].as_u64().expect("count");
+    assert_eq!(bad as usize, 2 * n.div_ceil(7));
+    assert_eq!(r["views"][0]["sanitized"]["negative"].as_u64(), Some(n.div_ceil(7) as u64));
+    let l = files::read_float_image(&out).expect("output");
+    assert!(l.image.pixels.iter().all(|p| p.is_finite()));
+}
+
+#[test]
+fn bad_inputs_fail_clearly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (img, meta) = render(dir.path(), "v", &[]);
+    let out = dir.path().join("o.exr");
+    let out_s = out.to_str().expect("utf-8");
+    let good_view = format!("{}:{}", img.display(), meta.display());
+    let bad_meta = dir.path().join("bad.json");
+    std::fs::write(&bad_meta, std::fs::read_to_string(&meta).expect("meta").replace("\"fx\":", "\"fx\": -1, \"was_fx\":")).expect("write");
+    let wrong_size = dir.path().join("small.json");
+    std::fs::write(&wrong_size, std::fs::read_to_string(&meta).expect("meta").replace("\"width\": 160", "\"width\": 100")).expect("write");
+    let not_image = dir.path().join("junk.exr");
+    std::fs::write(&not_image, b"definitely not an exr").expect("write");
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                "unwrap".into(),
+                "--view".into(),
+                format!("{}:{}", dir.path().join("missing.exr").display(), meta.display()),
+                "--out".into(),
+                out_s.into(),
+            ],
+            "missing.exr",
+        ),
+        (
+            vec!["unwrap".into(), "--view".into(), format!("{}:{}", img.display(), bad_meta.display()), "--out".into(), out_s.into()],
+            "bad.json",
+        ),
+        (
+            vec!["unwrap".into(), "--view".into(), format!("{}:{}", img.display(), wrong_size.display()), "--out".into(), out_s.into()],
+            "says 100x120",
+        ),
+        (
+            vec!["unwrap".into(), "--view".into(), format!("{}:{}", not_image.display(), meta.display()), "--out".into(), out_s.into()],
+            "junk.exr",
+        ),
+        (vec!["unwrap".into(), "--view".into(), "no-colon-here".into(), "--out".into(), out_s.into()], "IMAGE:META"),
+        (
+            vec!["unwrap".into(), "--view".into(), good_view.clone(), "--policy".into(), "MV9".into(), "--out".into(), out_s.into()],
+            "unknown policy",
+        ),
+        (
+            vec!["unwrap".into(), "--view".into(), good_view.clone(), "--face-res".into(), "0".into(), "--out".into(), out_s.into()],
+            "face_res",
+        ),
+        (
+            vec!["unwrap".into(), "--view".into(), good_view.clone(), "--samples".into(), "-5".into(), "--out".into(), out_s.into()],
+            "samples",
+        ),
+        (vec!["unwrap".into(), "--view".into(), good_view.clone(), "--width".into(), "7".into(), "--out".into(), out_s.into()], "--width"),
+        (
+            vec![
+                "unwrap".into(),
+                "--view".into(),
+                good_view.clone(),
+                "--out".into(),
+                dir.path().join("no/such/dir/o.exr").display().to_string(),
+            ],
+            "o.exr",
+        ),
+        (
+            vec!["render".into(), "--distance".into(), "0.01".into(), "--out".into(), dir.path().join("x").display().to_string()],
+            "--distance",
+        ),
+        (
+            vec!["render".into(), "--env".into(), img.display().to_string(), "--out".into(), dir.path().join("x").display().to_string()],
+            "twice as wide",
+        ),
+    ];
+    for (args, needle) in cases {
+        let o = bin().args(&args).output().expect("runs");
+        let t = text(&o);
+        assert!(!o.status.success(), "{args:?} should fail: {t}");
+        assert!(!t.contains("panicked"), "{args:?} panicked: {t}");
+        assert!(t.contains(needle), "{args:?}: the error should mention `{needle}`: {t}");
+    }
+}
+
+#[test]
+fn a_view_that_misses_the_probe_says_so() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (img, meta) = render(dir.path(), "v", &[]);
+    // Point the camera away from the probe: rotate 180 degrees about y.
+    let text_meta = std::fs::read_to_string(&meta).expect("meta");
+    let mut v: serde_json::Value = serde_json::from_str(&text_meta).expect("json");
+    let r = v["world_from_camera"]["rotation"].as_array().expect("rotation").clone();
+    let neg: Vec<serde_json::Value> = r
+        .iter()
+        .enumerate()
+        .map(|(k, x)| {
+            let f = x.as_f64().expect("number");
+            // Negate columns 0 and 2 (a rotation by pi about the camera's y).
+            serde_json::json!(if k % 3 == 1 { f } else { -f })
+        })
+        .collect();
+    v["world_from_camera"]["rotation"] = serde_json::Value::Array(neg);
+    std::fs::write(&meta, serde_json::to_string(&v).expect("json")).expect("write");
+    let o = run(&[
+        "unwrap",
+        "--view",
+        &format!("{}:{}", img.display(), meta.display()),
+        "--out",
+        dir.path().join("o.exr").to_str().expect("utf-8"),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("did any view see the probe"), "{}", text(&o));
+}
+
+#[test]
+fn demo_runs_on_the_embedded_map() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let o = run(&["demo", "--views", "2", "--policy", "MV5", "--out", dir.path().to_str().expect("utf-8"), "--json"]);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in ["truth.exr", "truth.png", "estimate.exr", "estimate.png", "sh.json", "view0.exr", "view0.json", "view1.exr"] {
+        assert!(dir.path().join(f).exists(), "{f} written");
+    }
+    let last = String::from_utf8_lossy(&o.stdout).lines().last().map(str::to_string).expect("json");
+    let r: serde_json::Value = serde_json::from_str(&last).expect("json");
+    assert!(r["error"]["log_rmse"].as_f64().is_some() && r["plain_unwrap_error"]["log_rmse"].as_f64().is_some());
+}
