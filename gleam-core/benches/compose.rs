@@ -4,11 +4,12 @@
 //! (sky, sun, floor) at the policy's budget, one view for SV and two for the
 //! MV policies, as in the paper's evaluation. `cargo bench -p gleam-core
 //! --bench compose` prints each time; docs/results.md quotes the ratios.
+//! Pass a filter to run a subset, e.g. `-- compose/fast/SV`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::clock::NoClock;
-use gleam_core::compose::ComposerKind;
+use gleam_core::compose::{ComposerKind, Composition};
 use gleam_core::glam::{DVec3, Vec3};
 use gleam_core::policy::{Policy, PRESETS};
 use gleam_core::sampling::{sample_view, Sample, SamplingOptions};

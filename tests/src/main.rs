@@ -1,6 +1,6 @@
 //! `gleam-sim`: gleam's evaluation harness (thin: parse arguments, run).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use gleam_core::capture::PoseError;
 use gleam_core::compose::ComposerKind;
@@ -64,8 +64,7 @@ enum Command {
 fn load(maps_dir: &Path, name: &str) -> Result<(GroundTruth, gleam_core::sphere::EquirectMap)> {
     let path = maps_dir.join(format!("{name}.exr"));
     let (map, _) = gleam_peer::files::read_env_map(&path).with_context(|| format!("loading map `{name}`"))?;
-    let w = std::env::var("GLEAM_CMP").ok().and_then(|v| v.parse().ok()).unwrap_or(COMPARISON_WIDTH);
-    Ok((GroundTruth::new(map.clone(), w)?, map))
+    Ok((GroundTruth::new(map.clone(), COMPARISON_WIDTH)?, map))
 }
 
 fn table(rows: &[Row]) -> String {
@@ -86,6 +85,34 @@ fn table(rows: &[Row]) -> String {
             r.error.rmse_rel,
             r.error.light_angle_deg
         ));
+    }
+    s
+}
+
+/// Mean errors over the maps, per number of views, capture and method.
+fn summary(rows: &[Row], views: &[usize]) -> String {
+    let mut s = String::from(
+        "| views | capture | method | mean log RMSE | mean SH irr. max rel | mean RMSE / mean | maps |\n|---|---|---|---|---|---|---|\n",
+    );
+    for &n in views {
+        for kind in [CaptureKind::Hdr, CaptureKind::Ldr] {
+            for method in ["plain", "reference", "fast"] {
+                let sel: Vec<&Row> = rows.iter().filter(|r| r.views == n && r.capture == kind && r.method == method).collect();
+                if sel.is_empty() {
+                    continue;
+                }
+                let m = sel.len() as f32;
+                let mean = |f: &dyn Fn(&Row) -> f32| sel.iter().map(|r| f(r)).sum::<f32>() / m;
+                s.push_str(&format!(
+                    "| {n} | {} | {method} | {:.4} | {:.4} | {:.4} | {} |\n",
+                    kind.name(),
+                    mean(&|r| r.error.log_rmse),
+                    mean(&|r| r.error.sh_max_rel),
+                    mean(&|r| r.error.rmse_rel),
+                    sel.len()
+                ));
+            }
+        }
     }
     s
 }
@@ -137,6 +164,8 @@ fn main() -> Result<()> {
                 }
             }
             println!("configurations where fast is worse than the plain unwrap: {worse} of {}", rows.len() / 3);
+            println!();
+            print!("{}", summary(&rows, &views));
             if let Some(path) = json {
                 std::fs::write(&path, serde_json::to_string_pretty(&rows)?).with_context(|| format!("writing {}", path.display()))?;
             }
@@ -187,9 +216,6 @@ fn main() -> Result<()> {
                 println!("| {name} | {l:.4} | {s:.4} | {n} |");
             }
         }
-    }
-    if false {
-        bail!("unreachable");
     }
     Ok(())
 }

@@ -64,6 +64,10 @@ pub struct FastComposer {
     reached_list: Vec<u32>,
     /// Pull-push levels above the finest (index 0 is the first coarser one).
     levels: Vec<Level>,
+    /// The valid samples placed on the cube, sorted by texel so the splat
+    /// walks the accumulator in memory order (sampling orders such as the
+    /// stratified one are deliberately incoherent in space).
+    order: Vec<(u32, u32)>,
     /// Unit texel directions of the top pyramid level.
     top_dirs: Vec<Vec3>,
     /// For each finest texel, its parent's index in level 1 (no divisions in
@@ -179,11 +183,20 @@ impl Composer for FastComposer {
         let n = 6 * res * res;
         let half = res as f32 * 0.5;
         self.exact.clear();
-        let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact };
-        for s in samples {
+        self.order.clear();
+        for (idx, s) in samples.iter().enumerate() {
             if !sample_is_valid(s) {
                 continue;
             }
+            if let Some(p) = place(s.dir, res) {
+                let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
+                self.order.push((key as u32, idx as u32));
+            }
+        }
+        self.order.sort_unstable();
+        let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact };
+        for &(_, idx) in &self.order {
+            let s = &samples[idx as usize];
             let Some(p) = place(s.dir, res) else { continue };
             let radius = params.radius;
             let wscale = sharpness_weight(s, res, params);
@@ -221,7 +234,7 @@ impl Composer for FastComposer {
                 let a = std::mem::take(&mut self.acc[k]);
                 out.reached[k] = true;
                 self.reached_list.push(k as u32);
-                self.resolved.push((a.truncate() / a.w).as_vec3());
+                self.resolved.push((a.truncate() * (1.0 / a.w)).as_vec3());
             }
         }
         if !self.exact.is_empty() {
@@ -288,7 +301,7 @@ fn pull(fine: &Level, coarse: &mut Level) {
                     }
                 }
                 coarse.weight[row + i] = w;
-                coarse.value[row + i] = if w > 0.0 { v / w } else { Vec3::ZERO };
+                coarse.value[row + i] = if w > 0.0 { v * (1.0 / w) } else { Vec3::ZERO };
             }
         }
     }
@@ -338,7 +351,7 @@ impl FastComposer {
             }
             for (v, &w) in l1.value.iter_mut().zip(&l1.weight) {
                 if w > 0.0 {
-                    *v /= w;
+                    *v *= 1.0 / w;
                 }
             }
         }
