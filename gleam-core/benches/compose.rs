@@ -47,11 +47,18 @@ fn bench(c: &mut Criterion) {
         let samples = samples_for(&policy, &env);
         let params = policy.compose_params();
         for kind in [ComposerKind::Fast, ComposerKind::Reference] {
+            // Steady state of a render loop: the output buffers are reused.
             let mut composer = kind.build();
+            let mut out = Composition::empty();
             group.bench_with_input(
                 BenchmarkId::new(kind.name(), format!("{name}/{}smp/{}px", samples.len(), policy.face_res)),
                 &samples,
-                |b, s| b.iter(|| black_box(composer.compose(black_box(s), &params, &mut NoClock).expect("compose"))),
+                |b, s| {
+                    b.iter(|| {
+                        composer.compose_into(black_box(s), &params, &mut NoClock, &mut out).expect("compose");
+                        black_box(&out);
+                    })
+                },
             );
         }
     }

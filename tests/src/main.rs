@@ -18,19 +18,26 @@ struct Cli {
     command: Command,
 }
 
+/// Which maps and how many views a sweep covers.
+#[derive(clap::Args, Debug)]
+struct Sweep {
+    /// Directory of equirectangular EXR maps.
+    #[arg(long, default_value = "../shared/data/envmaps")]
+    maps_dir: PathBuf,
+    /// Map names (file stems) to use.
+    #[arg(long, value_delimiter = ',', default_value = "apartment,bridge,hall,lab,park,warehouse")]
+    maps: Vec<String>,
+    /// Numbers of views.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    views: Vec<usize>,
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Ground-truth error of unwrap with N synthetic views, HDR and 8-bit, both composers, beside the plain unwrap.
     EstimatorError {
-        /// Directory of equirectangular EXR maps.
-        #[arg(long, default_value = "../shared/data/envmaps")]
-        maps_dir: PathBuf,
-        /// Map names (file stems) to use.
-        #[arg(long, value_delimiter = ',', default_value = "apartment,bridge,hall,lab,park,warehouse")]
-        maps: Vec<String>,
-        /// Numbers of views.
-        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
-        views: Vec<usize>,
+        #[command(flatten)]
+        sweep: Sweep,
         /// Policy preset.
         #[arg(long, default_value = "SV")]
         policy: String,
@@ -47,17 +54,10 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
-    /// Compare reliability models and sample orders by measured error (4 views, with and without pose error).
+    /// Compare reliability models and sample orders by measured error (with and without pose error).
     CompareModels {
-        /// Directory of equirectangular EXR maps.
-        #[arg(long, default_value = "../shared/data/envmaps")]
-        maps_dir: PathBuf,
-        /// Map names.
-        #[arg(long, value_delimiter = ',', default_value = "apartment,bridge,hall,lab,park,warehouse")]
-        maps: Vec<String>,
-        /// Numbers of views.
-        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
-        views: Vec<usize>,
+        #[command(flatten)]
+        sweep: Sweep,
     },
 }
 
@@ -120,7 +120,7 @@ fn summary(rows: &[Row], views: &[usize]) -> String {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::EstimatorError { maps_dir, maps, views, policy, samples, sharpness, radius, json } => {
+        Command::EstimatorError { sweep: Sweep { maps_dir, maps, views }, policy, samples, sharpness, radius, json } => {
             let mut p = Policy::preset(&policy)?;
             if let Some(n) = samples {
                 p.samples_per_list = n;
@@ -170,7 +170,7 @@ fn main() -> Result<()> {
                 std::fs::write(&path, serde_json::to_string_pretty(&rows)?).with_context(|| format!("writing {}", path.display()))?;
             }
         }
-        Command::CompareModels { maps_dir, maps, views } => {
+        Command::CompareModels { sweep: Sweep { maps_dir, maps, views } } => {
             let mut results: Vec<(String, f64, f64, usize)> = Vec::new();
             let configs: Vec<(String, Reliability, SampleOrder, Option<PoseError>)> = {
                 let mut v = Vec::new();
