@@ -284,3 +284,39 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn fast_fill_finds_the_nearest_sample() {
+    // Sparse samples with distinct values: every texel the splat does not
+    // reach should take the value of the nearest sample, as the reference's
+    // brute-force search does. The pyramid search may miss by a texel where
+    // two samples are nearly equidistant: its seeds are the reached texels'
+    // centres (not the samples' exact directions), and the finest level copies
+    // its parent's seed, so the choice is exact to about a parent texel
+    // diagonal (2 sqrt 2 texels). Where it disagrees, the sample it chose must
+    // be within three texel angles as near.
+    let dirs = fibonacci_sphere(60);
+    let s: Vec<Sample> = dirs.iter().enumerate().map(|(k, &d)| sample(d, Vec3::splat(1.0 + k as f32))).collect();
+    let p = ComposeParams { face_res: 32, ..P };
+    let r = ReferenceComposer::default().compose(&s, &p, &mut NoClock).expect("reference");
+    let f = FastComposer::default().compose(&s, &p, &mut NoClock).expect("fast");
+    let geo = CubeGeometry::new(32);
+    let (mut holes, mut same) = (0, 0);
+    let texel_angle = 2.0f32 / 32.0;
+    for k in 0..geo.len() {
+        if r.reached[k] {
+            continue;
+        }
+        holes += 1;
+        if r.cubemap.texels[k] == f.cubemap.texels[k] {
+            same += 1;
+            continue;
+        }
+        let chosen = (f.cubemap.texels[k].x - 1.0).round() as usize;
+        let nearest = (r.cubemap.texels[k].x - 1.0).round() as usize;
+        let (a, b) = (angle_between(geo.dirs[k], dirs[chosen]), angle_between(geo.dirs[k], dirs[nearest]));
+        assert!(a - b < 3.0 * texel_angle, "texel {k}: chose a sample {a} rad away, the nearest is {b}");
+    }
+    eprintln!("{same} of {holes} holes agree with the brute-force search");
+    assert!(same as f32 >= 0.8 * holes as f32, "{same} of {holes} holes agree");
+}

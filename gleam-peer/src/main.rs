@@ -52,7 +52,7 @@ struct PolicyArgs {
     /// Sample age limit in milliseconds (overrides the preset).
     #[arg(long, allow_negative_numbers = true)]
     age_ms: Option<i64>,
-    /// IDW neighbourhood radius in texels (the smallest, with a footprint scale).
+    /// IDW neighbourhood radius in texels.
     #[arg(long, allow_negative_numbers = true)]
     radius: Option<f32>,
     /// Sharpness exponent: weight samples by (texel / footprint)^S (0: the paper's weights).

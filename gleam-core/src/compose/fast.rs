@@ -10,19 +10,27 @@
 //!   samples keeps its weighted mean to ~1e-7 relative. Only the texels
 //!   touched are visited afterwards, and reset.
 //! * **Resolve.** As the reference: exact hits win, else `sum w u / sum w`.
-//! * **Fill** (pull-push, Gortler et al. 1996). Pull: each coarser level
-//!   (faces of `ceil(R / 2)`, down to 8 texels or fewer) holds the mean of
-//!   the reached finest texels below it, weighted by their count (level 1 is
-//!   built by scattering the touched texels, not by reading every texel). At
-//!   the top level a texel with no data takes the value of the nearest texel
-//!   that has data (by direction, over all faces: seam-aware). Push: going
-//!   back down, each texel with no data takes the value of its parent; the
-//!   finest level is written as a streaming copy of the parents, then the
-//!   reached texels over it. The parent (not a bilinear blend) keeps every
-//!   block's mean equal to the mean of the data inside it, so a bright
-//!   sample does not leak into neighbouring blocks (measured: lower log error
-//!   than a bilinear push on most shared maps). Cost: about `4/3` of the
-//!   texels, plus `(6 x 8²)²` dot products at the top.
+//! * **Fill**: the reference fills each empty texel with the nearest sample
+//!   by a search over all samples; this finds (nearly) the same in time
+//!   linear in the texels, with a pyramid of nearest seeds. A *seed* is a
+//!   reached texel: its value and its direction. Pull: each level (faces of
+//!   `ceil(R / 2)`, down to 8 texels or fewer; level 1 is built by scattering
+//!   the reached texels, not by reading every texel) keeps, per texel, the
+//!   seed of its children nearest to its centre. At the top level a texel
+//!   with no seed takes the nearest seed over all faces (brute force over at
+//!   most 384 texels). Push: going back down, each texel without a seed takes
+//!   the nearest of the seeds of its parent and the parent's three neighbours
+//!   on its side, and, on a face edge, of the coarse texels just across the
+//!   edge (seeds cross seams at every level);
+//!   the finest level copies its parent's seed (a search there would cost
+//!   more than the splat). Measured against the brute-force search (test
+//!   `fast_fill_finds_the_nearest_sample`): most empty texels get the same
+//!   sample and the rest one within a few texel angles as near. A nearest fill
+//!   (rather than a mean of the block) keeps a bright sample from leaking into
+//!   the empty texels around it: lower log error on the shared maps than the
+//!   mean pull-push this replaced (docs/results.md). Cost: about `4/3` of the
+//!   texels, up to six dot products per empty texel above the finest level, plus
+//!   `(6 x 8²)²` at the top.
 
 use super::{check, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, EXACT_HIT};
 use crate::clock::{Clock, Lap, StageTimes};
@@ -39,10 +47,20 @@ const TOP_RES: usize = 8;
 struct Level {
     /// Face resolution.
     res: usize,
-    /// Mean value of the data below each texel (after the push: every texel's value).
+    /// Unit direction of each texel centre.
+    dirs: Vec<Vec3>,
+    /// The value of each texel's seed.
     value: Vec<Vec3>,
-    /// Number of reached finest-level texels below each texel (0: no data).
-    weight: Vec<f32>,
+    /// The direction of each texel's seed: the reached finest texel nearest
+    /// to it found so far; zero for none.
+    seed: Vec<Vec3>,
+}
+
+impl Level {
+    fn new(res: usize) -> Level {
+        let n = 6 * res * res;
+        Level { res, dirs: CubeGeometry::new(res).dirs, value: vec![Vec3::ZERO; n], seed: vec![Vec3::ZERO; n] }
+    }
 }
 
 /// The fast composer. It keeps its buffers between calls.
@@ -62,14 +80,12 @@ pub struct FastComposer {
     resolved: Vec<Vec3>,
     /// The reached texels (touched, plus exact hits), each once.
     reached_list: Vec<u32>,
-    /// Pull-push levels above the finest (index 0 is the first coarser one).
+    /// Pyramid levels above the finest (index 0 is the first coarser one).
     levels: Vec<Level>,
     /// The valid samples placed on the cube, sorted by texel so the splat
     /// walks the accumulator in memory order (sampling orders such as the
     /// stratified one are deliberately incoherent in space).
     order: Vec<(u32, u32)>,
-    /// Unit texel directions of the top pyramid level.
-    top_dirs: Vec<Vec3>,
     /// For each finest texel, its parent's index in level 1 (no divisions in
     /// the hot loop).
     parent: Vec<u32>,
@@ -89,10 +105,8 @@ impl FastComposer {
         let mut r = res;
         while r > TOP_RES {
             r = r.div_ceil(2);
-            self.levels.push(Level { res: r, value: vec![Vec3::ZERO; 6 * r * r], weight: vec![0.0; 6 * r * r] });
+            self.levels.push(Level::new(r));
         }
-        let top = self.levels.last().map_or(res, |l| l.res);
-        self.top_dirs = CubeGeometry::new(top).dirs;
         let cr = self.levels.first().map_or(res, |l| l.res);
         self.parent.clear();
         self.texel_solid_angle.clear();
@@ -265,7 +279,7 @@ impl Composer for FastComposer {
 
         out.cubemap.res = res;
         out.cubemap.texels.resize(n, Vec3::ZERO);
-        self.fill(&mut out.cubemap.texels, res);
+        self.fill(&mut out.cubemap.texels, &out.reached, res);
         for (&k, &v) in self.reached_list.iter().zip(&self.resolved) {
             out.cubemap.texels[k as usize] = v;
         }
@@ -277,46 +291,107 @@ impl Composer for FastComposer {
     }
 }
 
-/// Children of coarse texel `(i, j)`: fine texels `2i..2i+2`, `2j..2j+2`
-/// clipped to the fine face. Each coarse texel holds the weight-averaged
-/// value of its children and the sum of their weights.
+/// Each coarse texel takes, of its children's seeds, the one nearest to its
+/// own centre.
 fn pull(fine: &Level, coarse: &mut Level) {
     let (cr, fr) = (coarse.res, fine.res);
     for f in 0..6 {
         for j in 0..cr {
-            let row = (f * cr + j) * cr;
-            let fj0 = 2 * j;
-            let rows = if fj0 + 1 < fr { 2 } else { 1 };
             for i in 0..cr {
-                let fi0 = 2 * i;
-                let cols = if fi0 + 1 < fr { 2 } else { 1 };
-                let mut w = 0.0f32;
-                let mut v = Vec3::ZERO;
-                for dj in 0..rows {
-                    let base = (f * fr + fj0 + dj) * fr + fi0;
-                    for di in 0..cols {
-                        let wk = fine.weight[base + di];
-                        w += wk;
-                        v += fine.value[base + di] * wk;
+                let c = (f * cr + j) * cr + i;
+                let d = coarse.dirs[c];
+                let (mut best, mut seed, mut value) = (f32::NEG_INFINITY, Vec3::ZERO, Vec3::ZERO);
+                for fj in 2 * j..(2 * j + 2).min(fr) {
+                    for fi in 2 * i..(2 * i + 2).min(fr) {
+                        let k = (f * fr + fj) * fr + fi;
+                        let sd = fine.seed[k];
+                        if sd != Vec3::ZERO {
+                            let score = d.dot(sd);
+                            if score > best {
+                                (best, seed, value) = (score, sd, fine.value[k]);
+                            }
+                        }
                     }
                 }
-                coarse.weight[row + i] = w;
-                coarse.value[row + i] = if w > 0.0 { v * (1.0 / w) } else { Vec3::ZERO };
+                coarse.seed[c] = seed;
+                coarse.value[c] = value;
             }
         }
     }
 }
 
-/// Every texel of `fine` with no data (`weight <= 0`) takes its parent's value.
+/// The seed for fine texel `(f, i, j)` (direction `d`) among the seeds of its
+/// parent and the parent's three neighbours on the side of the texel
+/// (clamped to the face): the one nearest to `d`.
+#[inline]
+fn best_of_parents(coarse: &Level, f: usize, i: usize, j: usize, d: Vec3) -> (Vec3, Vec3) {
+    let cr = coarse.res;
+    let (pi, pj) = ((i / 2).min(cr - 1), (j / 2).min(cr - 1));
+    let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
+    let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
+    let base = f * cr * cr;
+    let mut best = f32::NEG_INFINITY;
+    let mut out = (Vec3::ZERO, Vec3::ZERO);
+    for k in [base + pj * cr + pi, base + pj * cr + qi, base + qj * cr + pi, base + qj * cr + qi] {
+        let sd = coarse.seed[k];
+        let score = d.dot(sd);
+        if sd != Vec3::ZERO && score > best {
+            best = score;
+            out = (coarse.value[k], sd);
+        }
+    }
+    out
+}
+
+/// For a texel on a face edge: the better of `(value, seed)` and the seeds of
+/// the coarse texels just across each edge it touches (on the adjacent faces),
+/// so that seeds cross seams at every level.
+fn across_seams(coarse: &Level, f: usize, i: usize, j: usize, fr: usize, d: Vec3, mut cur: (Vec3, Vec3)) -> (Vec3, Vec3) {
+    let last = fr - 1;
+    if i != 0 && j != 0 && i != last && j != last {
+        return cur;
+    }
+    let Some(face) = Face::from_index(f) else { return cur };
+    let step = 2.0 / coarse.res as f32;
+    let (sc, tc) = crate::cubemap::texel_centre_coords(i, j, fr);
+    let mut offsets = [(0.0f32, 0.0f32); 2];
+    let mut n = 0;
+    if i == 0 || i == last {
+        offsets[n] = (if i == 0 { -step } else { step }, 0.0);
+        n += 1;
+    }
+    if j == 0 || j == last {
+        offsets[n] = (0.0, if j == 0 { -step } else { step });
+        n += 1;
+    }
+    for &(ds, dt) in &offsets[..n] {
+        let beyond = face.point(sc + ds, tc + dt);
+        if let Some((f2, s2, t2)) = crate::cubemap::try_dir_to_face(beyond) {
+            let (ci, cj) = crate::cubemap::face_texel(s2, t2, coarse.res);
+            let k = (f2 as usize * coarse.res + cj) * coarse.res + ci;
+            let sd = coarse.seed[k];
+            if sd != Vec3::ZERO && (cur.1 == Vec3::ZERO || d.dot(sd) > d.dot(cur.1)) {
+                cur = (coarse.value[k], sd);
+            }
+        }
+    }
+    cur
+}
+
+/// Every texel of `fine` without a seed takes the nearest of the seeds of its
+/// parent and the parent's three neighbours on its side (and, on a face edge,
+/// of the coarse texels across the edge).
 fn push(fine: &mut Level, coarse: &Level) {
-    let (cr, fr) = (coarse.res, fine.res);
+    let fr = fine.res;
     for f in 0..6 {
         for j in 0..fr {
-            let prow = (f * cr + (j / 2).min(cr - 1)) * cr;
-            let frow = (f * fr + j) * fr;
             for i in 0..fr {
-                if fine.weight[frow + i] <= 0.0 {
-                    fine.value[frow + i] = coarse.value[prow + (i / 2).min(cr - 1)];
+                let k = (f * fr + j) * fr + i;
+                if fine.seed[k] == Vec3::ZERO {
+                    let d = fine.dirs[k];
+                    let (v, sd) = across_seams(coarse, f, i, j, fr, d, best_of_parents(coarse, f, i, j, d));
+                    fine.value[k] = v;
+                    fine.seed[k] = sd;
                 }
             }
         }
@@ -324,34 +399,33 @@ fn push(fine: &mut Level, coarse: &Level) {
 }
 
 impl FastComposer {
-    /// Writes every texel of `texels` from the pyramid built on the reached
-    /// texels; the caller then writes the reached texels over it.
-    fn fill(&mut self, texels: &mut [Vec3], res: usize) {
+    /// Writes every texel not reached (per `reached`) from a pyramid of
+    /// nearest seeds built on the reached texels, which the caller writes.
+    fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize) {
+        let Some(geo) = self.geometry.as_ref() else { return };
         if self.levels.is_empty() {
             // The finest level is the top: nearest fill directly.
-            let Some(geo) = self.geometry.as_ref() else { return };
-            let mut w = vec![0.0f32; texels.len()];
+            let mut seed = vec![Vec3::ZERO; texels.len()];
             for (&k, &v) in self.reached_list.iter().zip(&self.resolved) {
                 texels[k as usize] = v;
-                w[k as usize] = 1.0;
+                seed[k as usize] = geo.dirs[k as usize];
             }
-            nearest_fill(texels, &w, &geo.dirs);
+            nearest_fill(texels, &mut seed, &geo.dirs);
             return;
         }
         let mut levels = std::mem::take(&mut self.levels);
-        // Level 1 by scattering the reached texels.
+        // Level 1 by scattering the reached texels: each coarse texel keeps the
+        // child nearest to its centre.
         {
             let l1 = &mut levels[0];
-            l1.weight.fill(0.0);
-            l1.value.fill(Vec3::ZERO);
+            l1.seed.fill(Vec3::ZERO);
             for (&k, &v) in self.reached_list.iter().zip(&self.resolved) {
                 let c = self.parent[k as usize] as usize;
-                l1.weight[c] += 1.0;
-                l1.value[c] += v;
-            }
-            for (v, &w) in l1.value.iter_mut().zip(&l1.weight) {
-                if w > 0.0 {
-                    *v *= 1.0 / w;
+                let d = geo.dirs[k as usize];
+                let cur = l1.seed[c];
+                if cur == Vec3::ZERO || l1.dirs[c].dot(d) > l1.dirs[c].dot(cur) {
+                    l1.seed[c] = d;
+                    l1.value[c] = v;
                 }
             }
         }
@@ -360,27 +434,26 @@ impl FastComposer {
             pull(&lo[l - 1], &mut hi[0]);
         }
         if let Some(top) = levels.last_mut() {
-            nearest_fill(&mut top.value, &top.weight, &self.top_dirs);
+            nearest_fill(&mut top.value, &mut top.seed, &top.dirs);
         }
         for l in (0..levels.len().saturating_sub(1)).rev() {
             let (lo, hi) = levels.split_at_mut(l + 1);
             push(&mut lo[l], &hi[0]);
         }
-        // The finest level: every texel from its parent (streaming); the
-        // reached texels are written over it by the caller.
+        // The finest level: every empty texel takes its parent's seed value (a
+        // streaming copy: the parent's seed is within one parent texel of the
+        // nearest, and a search here would cost more than the whole splat).
         let l1 = &levels[0];
         let cr = l1.res;
         for f in 0..6 {
             for j in 0..res {
                 let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
                 let row = &mut texels[(f * res + j) * res..][..res];
-                let mut pairs = row.chunks_exact_mut(2);
-                for (pair, &p) in (&mut pairs).zip(prow) {
-                    pair[0] = p;
-                    pair[1] = p;
-                }
-                if let Some(last) = pairs.into_remainder().first_mut() {
-                    *last = prow[cr - 1];
+                let rrow = &reached[(f * res + j) * res..][..res];
+                for (i, (t, &r)) in row.iter_mut().zip(rrow).enumerate() {
+                    if !r {
+                        *t = prow[(i / 2).min(cr - 1)];
+                    }
                 }
             }
         }
@@ -388,26 +461,28 @@ impl FastComposer {
     }
 }
 
-/// Texels with weight 0 take the value of the nearest texel with weight > 0.
-fn nearest_fill(values: &mut [Vec3], weight: &[f32], dirs: &[Vec3]) {
-    let have: Vec<usize> = (0..values.len()).filter(|&k| weight[k] > 0.0).collect();
+/// Texels without a seed take the value and seed of the seeded texel whose
+/// seed is nearest to them (over all faces: seam-aware).
+fn nearest_fill(values: &mut [Vec3], seed: &mut [Vec3], dirs: &[Vec3]) {
+    let have: Vec<usize> = (0..values.len()).filter(|&k| seed[k] != Vec3::ZERO).collect();
     if have.is_empty() {
         return;
     }
     for k in 0..values.len() {
-        if weight[k] > 0.0 {
+        if seed[k] != Vec3::ZERO {
             continue;
         }
         let d = dirs[k];
         let mut best = f32::NEG_INFINITY;
         let mut src = have[0];
         for &h in &have {
-            let c = d.dot(dirs[h]);
+            let c = d.dot(seed[h]);
             if c > best {
                 best = c;
                 src = h;
             }
         }
         values[k] = values[src];
+        seed[k] = seed[src];
     }
 }

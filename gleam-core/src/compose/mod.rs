@@ -59,7 +59,7 @@ pub struct ComposeParams {
 /// environment more finely (closer, or nearer the ball's centre in a
 /// larger image) should count more. `gamma = 0` is the paper's weighting.
 #[must_use]
-pub(crate) fn sharpness_weight(s: &Sample, res: usize, params: &ComposeParams) -> f32 {
+pub fn sharpness_weight(s: &Sample, res: usize, params: &ComposeParams) -> f32 {
     if params.sharpness == 0.0 {
         return 1.0;
     }
