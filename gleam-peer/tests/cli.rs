@@ -269,3 +269,37 @@ fn demo_runs_on_the_embedded_map() {
     let r: serde_json::Value = serde_json::from_str(&last).expect("json");
     assert!(r["error"]["log_rmse"].as_f64().is_some() && r["plain_unwrap_error"]["log_rmse"].as_f64().is_some());
 }
+
+#[test]
+fn radiance_hdr_maps_and_frames_are_read() {
+    // A Radiance .hdr map written with the image crate (RGBE, 1% precision):
+    // render from it, unwrap with it as the truth.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (w, h) = (128usize, 64usize);
+    let map = gleam_core::sphere::EquirectMap::from_fn(w, h, |d| Vec3::new(0.5 + d.y.max(0.0) * 4.0, 0.5, 0.3 + 0.2 * d.x));
+    let px: Vec<image::Rgb<f32>> = map.pixels.iter().map(|p| image::Rgb([p.x, p.y, p.z])).collect();
+    let hdr = dir.path().join("room.hdr");
+    let file = std::fs::File::create(&hdr).expect("create");
+    image::codecs::hdr::HdrEncoder::new(std::io::BufWriter::new(file)).encode(&px, w, h).expect("encode");
+    let (back, _) = files::read_env_map(&hdr).expect("reads .hdr");
+    assert_eq!((back.width, back.height), (w, h));
+    for (a, b) in back.pixels.iter().zip(&map.pixels) {
+        assert!((*a - *b).abs().max_element() <= 0.02 * b.max_element(), "{a:?} vs {b:?}");
+    }
+    let hdr_s = hdr.to_str().expect("utf-8");
+    let v = render(dir.path(), "v", &["--env", hdr_s]);
+    let o = run(&[
+        "unwrap",
+        "--view",
+        &format!("{}:{}", v.0.display(), v.1.display()),
+        "--out",
+        dir.path().join("o.exr").to_str().expect("utf-8"),
+        "--truth",
+        hdr_s,
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let last = String::from_utf8_lossy(&o.stdout).lines().last().map(str::to_string).expect("json");
+    let r: serde_json::Value = serde_json::from_str(&last).expect("json");
+    assert!(r["error"]["log_rmse"].as_f64().is_some_and(|x| x.is_finite() && x < 0.5), "{}", r["error"]);
+}
