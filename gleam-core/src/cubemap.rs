@@ -19,7 +19,6 @@
 //! `Omega = A(x0, y0) - A(x0, y1) - A(x1, y0) + A(x1, y1)`,
 //! `A(x, y) = atan2(x y, sqrt(x² + y² + 1))`.
 
-use crate::geom::luminance;
 use glam::Vec3;
 
 /// One cube face, in storage order.
@@ -258,12 +257,6 @@ impl Cubemap {
             }
             None => Vec3::ZERO,
         }
-    }
-
-    /// Largest texel luminance.
-    #[must_use]
-    pub fn max_luminance(&self) -> f32 {
-        self.texels.iter().map(|&c| luminance(c)).fold(0.0, f32::max)
     }
 }
 

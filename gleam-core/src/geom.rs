@@ -147,15 +147,6 @@ pub fn angle_between(a: Vec3, b: Vec3) -> f32 {
     a.cross(b).length().atan2(a.dot(b)) as f32
 }
 
-/// An orthonormal basis `(t, b)` completing unit `n` (Duff et al. 2017).
-#[must_use]
-pub fn orthonormal_basis(n: Vec3) -> (Vec3, Vec3) {
-    let sign = 1.0f32.copysign(n.z);
-    let a = -1.0 / (sign + n.z);
-    let b = n.x * n.y * a;
-    (Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x), Vec3::new(b, sign + n.y * n.y * a, -n.y))
-}
-
 /// `n` points spread evenly over the unit sphere (a Fibonacci lattice), used
 /// wherever a metric takes the worst case "over all directions".
 #[must_use]

@@ -19,6 +19,13 @@ fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
+/// The `--json` report: the last line of stdout, parsed.
+fn last_json(o: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let last = stdout.lines().last().expect("a last line");
+    serde_json::from_str(last).expect("the last line is JSON")
+}
+
 fn shared_maps() -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/envmaps");
     if p.join("lab.exr").exists() {
@@ -70,8 +77,7 @@ fn render_then_unwrap_multi_view_with_json_report() {
     assert!(o.status.success(), "{}", text(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("coverage") && stdout.contains("splat"), "{stdout}");
-    let last = stdout.lines().last().expect("a last line");
-    let report: serde_json::Value = serde_json::from_str(last).expect("the last line is JSON");
+    let report = last_json(&o);
     assert_eq!(report["views"].as_array().map(Vec::len), Some(3));
     assert_eq!(report["quality"]["per_source"].as_object().map(|m| m.len()), Some(3));
     assert!(report["quality"]["coverage"].as_f64().is_some_and(|c| c > 0.5 && c <= 1.0));
@@ -107,8 +113,7 @@ fn unwrap_reports_ground_truth_error_on_a_real_dwab_map() {
         "--json",
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let last = String::from_utf8_lossy(&o.stdout).lines().last().map(str::to_string).expect("json");
-    let r: serde_json::Value = serde_json::from_str(&last).expect("json");
+    let r = last_json(&o);
     let log = r["error"]["log_rmse"].as_f64().expect("log rmse");
     assert!(log.is_finite() && log > 0.0 && log < 1.0, "log rmse {log}");
 }
@@ -140,8 +145,7 @@ fn nan_and_infinite_pixels_are_replaced_and_counted() {
     assert!(o.status.success(), "{}", text(&o));
     let t = text(&o);
     assert!(t.contains("replaced") && t.contains("v.exr"), "a warning names the file: {t}");
-    let last = String::from_utf8_lossy(&o.stdout).lines().last().map(str::to_string).expect("json");
-    let r: serde_json::Value = serde_json::from_str(&last).expect("json");
+    let r = last_json(&o);
     let bad = r["views"][0]["sanitized"]["non_finite"].as_u64().expect("count");
     assert_eq!(bad as usize, 2 * n.div_ceil(7));
     assert_eq!(r["views"][0]["sanitized"]["negative"].as_u64(), Some(n.div_ceil(7) as u64));
@@ -265,8 +269,7 @@ fn demo_runs_on_the_embedded_map() {
     for f in ["truth.exr", "truth.png", "estimate.exr", "estimate.png", "sh.json", "view0.exr", "view0.json", "view1.exr"] {
         assert!(dir.path().join(f).exists(), "{f} written");
     }
-    let last = String::from_utf8_lossy(&o.stdout).lines().last().map(str::to_string).expect("json");
-    let r: serde_json::Value = serde_json::from_str(&last).expect("json");
+    let r = last_json(&o);
     assert!(r["error"]["log_rmse"].as_f64().is_some() && r["plain_unwrap_error"]["log_rmse"].as_f64().is_some());
 }
 
@@ -299,7 +302,6 @@ fn radiance_hdr_maps_and_frames_are_read() {
         "--json",
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let last = String::from_utf8_lossy(&o.stdout).lines().last().map(str::to_string).expect("json");
-    let r: serde_json::Value = serde_json::from_str(&last).expect("json");
+    let r = last_json(&o);
     assert!(r["error"]["log_rmse"].as_f64().is_some_and(|x| x.is_finite() && x < 0.5), "{}", r["error"]);
 }

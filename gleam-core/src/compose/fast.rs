@@ -32,7 +32,7 @@
 //!   texels, up to six dot products per empty texel above the finest level, plus
 //!   `(6 x 8²)²` at the top.
 
-use super::{check, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, EXACT_HIT};
+use super::{check, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, Placed, EXACT_HIT};
 use crate::clock::{Clock, Lap, StageTimes};
 use crate::cubemap::{CubeGeometry, Face};
 use crate::sampling::Sample;
@@ -85,7 +85,7 @@ pub struct FastComposer {
     /// The valid samples placed on the cube, sorted by texel so the splat
     /// walks the accumulator in memory order (sampling orders such as the
     /// stratified one are deliberately incoherent in space).
-    order: Vec<(u32, u32)>,
+    order: Vec<(u32, u32, Placed)>,
     /// For each finest texel, its parent's index in level 1 (no divisions in
     /// the hot loop).
     parent: Vec<u32>,
@@ -204,14 +204,13 @@ impl Composer for FastComposer {
             }
             if let Some(p) = place(s.dir, res) {
                 let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
-                self.order.push((key as u32, idx as u32));
+                self.order.push((key as u32, idx as u32, p));
             }
         }
-        self.order.sort_unstable();
+        self.order.sort_unstable_by_key(|&(key, idx, _)| (key, idx));
         let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact };
-        for &(_, idx) in &self.order {
+        for &(_, idx, p) in &self.order {
             let s = &samples[idx as usize];
-            let Some(p) = place(s.dir, res) else { continue };
             let radius = params.radius;
             let wscale = sharpness_weight(s, res, params);
             sp.one(s, wscale, p.face, p.px, p.py, res, radius);
@@ -264,8 +263,9 @@ impl Composer for FastComposer {
                 }
                 let v = (su / sw).as_vec3();
                 if out.reached[k as usize] {
-                    // Replace the IDW value of this texel.
-                    if let Some(pos) = self.reached_list.iter().position(|&t| t == k) {
+                    // Replace the IDW value of this texel (reached_list is in
+                    // texel order: the bitset is walked in order).
+                    if let Ok(pos) = self.reached_list.binary_search(&k) {
                         self.resolved[pos] = v;
                     }
                 } else {
