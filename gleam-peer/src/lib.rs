@@ -11,10 +11,12 @@
 //! * [`unwrap`]: sample, store and compose views into one map; the report.
 //! * [`render`]: synthetic views written as files.
 //! * [`demo`]: the newcomer's first run.
+//! * [`net`]: the networked peer (library API [`net::Peer`]), discovery and trust.
 //! * [`InstantClock`]: the monotonic clock handed to gleam-core for stage times.
 
 pub mod demo;
 pub mod files;
+pub mod net;
 pub mod render;
 pub mod unwrap;
 

@@ -1,0 +1,122 @@
+//! A host and peers in one process on 127.0.0.1 with static discovery.
+
+mod support;
+
+use gleam_peer::net::{Peer, SELF_SOURCE};
+use std::time::Duration;
+use support::*;
+
+#[test]
+fn batches_relay_within_a_target_and_never_across() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let env = env();
+    let (fa, fb, fc) = (frame(&env, 0.0), frame(&env, 120.0), frame(&env, 240.0));
+    let a = Peer::start(peer_config(&host, "ana", "ball")).expect("start a");
+    let b = Peer::start(peer_config(&host, "bo", "ball")).expect("start b");
+    let c = Peer::start(peer_config(&host, "cy", "other-ball")).expect("start c");
+    assert!(wait(Duration::from_secs(10), || [&a, &b, &c].iter().all(|p| p.status().connected)), "all join: {:?}", a.status());
+    let id_a = a.status().peer_id.expect("a has an id");
+    let id_b = b.status().peer_id.expect("b has an id");
+    let ok = wait_feeding(&[(&a, &fa), (&b, &fb), (&c, &fc)], Duration::from_secs(10), || {
+        a.samples_per_source().contains_key(&id_b) && b.samples_per_source().contains_key(&id_a)
+    });
+    assert!(ok, "a and b see each other's samples: a {:?} b {:?}", a.samples_per_source(), b.samples_per_source());
+    // c observes another target: it receives nothing from a or b, and they nothing from c.
+    let cs = c.samples_per_source();
+    assert_eq!(cs.keys().copied().collect::<Vec<_>>(), vec![SELF_SOURCE], "c holds only its own samples: {cs:?}");
+    let id_c = c.status().peer_id.expect("c has an id");
+    assert!(!a.samples_per_source().contains_key(&id_c));
+    // The composed estimate of a uses b's samples.
+    assert!(wait(Duration::from_secs(5), || a.latest().is_some_and(|e| e.estimate.quality.per_source.contains_key(&id_b))));
+    // Roster: a knows b and c by name.
+    let roster = a.status().roster;
+    assert_eq!(roster.get(&id_b).map(String::as_str), Some("bo"), "{roster:?}");
+    let hs = host.stats.stats();
+    assert_eq!(hs.peers, 3);
+    assert!(hs.totals.batches_in > 0 && hs.totals.batches_out > 0);
+    assert_eq!(hs.totals.rejected, 0, "no valid batch was rejected");
+
+    // b leaves abruptly (dropped); a and c carry on, and a late joiner d gets a's samples.
+    drop(b);
+    let d = Peer::start(peer_config(&host, "di", "ball")).expect("start d");
+    let ok = wait_feeding(&[(&a, &fa), (&c, &fc)], Duration::from_secs(10), || d.samples_per_source().contains_key(&id_a));
+    assert!(ok, "late joiner d receives a's current samples: {:?}", d.status());
+    assert!(wait(Duration::from_secs(5), || !a.status().roster.contains_key(&id_b)), "a learns that b left");
+    assert!(a.status().connected && c.status().connected);
+}
+
+#[test]
+fn peers_reconnect_after_a_host_restart() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let addr = host.addr;
+    let env = env();
+    let (fa, fb) = (frame(&env, 0.0), frame(&env, 180.0));
+    let a = Peer::start(peer_config(&host, "ana", "ball")).expect("a");
+    let b = Peer::start(peer_config(&host, "bo", "ball")).expect("b");
+    assert!(wait(Duration::from_secs(10), || a.status().connected && b.status().connected));
+    host.stop();
+    assert!(wait(Duration::from_secs(10), || !a.status().connected), "a notices the host is gone");
+    // Without a host, a keeps composing from its own samples.
+    assert!(wait_feeding(&[(&a, &fa)], Duration::from_secs(5), || a.latest().is_some_and(|e| e.estimate.quality.samples_used > 0)));
+    // Same port, same state directory: same fingerprint, so the pins hold.
+    let host = TestHost::start(dir.path(), addr, |_| {});
+    assert!(
+        wait_feeding(&[(&a, &fa), (&b, &fb)], Duration::from_secs(15), || a.status().sessions >= 2 && b.status().sessions >= 2),
+        "both reconnect by themselves: {:?}",
+        a.status()
+    );
+    let id_b = b.status().peer_id.expect("b joined again");
+    assert!(wait_feeding(&[(&a, &fa), (&b, &fb)], Duration::from_secs(10), || a.samples_per_source().contains_key(&id_b)));
+    drop(host);
+}
+
+#[test]
+fn wrong_secret_and_wrong_fingerprint_are_refused_clearly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let mut bad_secret = peer_config(&host, "eve", "ball");
+    bad_secret.secret = "not-the-secret".into();
+    let e = Peer::start(bad_secret).expect("starts");
+    assert!(wait(Duration::from_secs(10), || e.status().fatal.is_some()), "{:?}", e.status());
+    let why = e.status().fatal.expect("fatal");
+    assert!(why.contains("wrong room secret"), "{why}");
+    assert!(!e.status().connected);
+
+    let mut bad_pin = peer_config(&host, "mallory", "ball");
+    bad_pin.trust = gleam_peer::net::trust::Trust::Pinned(gleam_proto::auth::FingerprintPin::parse("00112233445566778899").expect("pin"));
+    let m = Peer::start(bad_pin).expect("starts");
+    assert!(wait(Duration::from_secs(10), || m.status().fatal.is_some()), "{:?}", m.status());
+    let why = m.status().fatal.expect("fatal");
+    assert!(why.contains("does not match") && why.contains(&host.fingerprint), "{why}");
+    assert_eq!(host.stats.stats().peers, 0, "neither joined");
+}
+
+#[test]
+fn peers_with_skewed_clocks_age_samples_consistently() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let env = env();
+    let (fa, fb) = (frame(&env, 30.0), frame(&env, 210.0));
+    let mut ca = peer_config(&host, "ahead", "ball");
+    ca.device_clock_offset_ms = 7_000;
+    let mut cb = peer_config(&host, "behind", "ball");
+    cb.device_clock_offset_ms = -4_000;
+    let a = Peer::start(ca).expect("a");
+    let b = Peer::start(cb).expect("b");
+    assert!(wait(Duration::from_secs(10), || a.status().clock_rtt_ms.is_some() && b.status().clock_rtt_ms.is_some()));
+    let (oa, ob) = (a.status().clock_offset_ms, b.status().clock_offset_ms);
+    assert!((oa + 7_000).abs() <= 50, "a learns it is 7 s ahead: offset {oa}");
+    assert!((ob - 4_000).abs() <= 50, "b learns it is 4 s behind: offset {ob}");
+    let (id_a, id_b) = (a.status().peer_id.expect("a"), b.status().peer_id.expect("b"));
+    assert!(wait_feeding(&[(&a, &fa), (&b, &fb)], Duration::from_secs(10), || {
+        a.samples_per_source().contains_key(&id_b) && b.samples_per_source().contains_key(&id_a)
+    }));
+    // With 11 s between the device clocks and a 1.5 s age limit, any
+    // inconsistency would make every relayed batch stale or from the future.
+    assert_eq!(a.status().batches_stale_on_arrival + b.status().batches_stale_on_arrival, 0);
+    assert_eq!(a.status().store.future_batches + b.status().store.future_batches, 0);
+    let lat = a.latencies_ms();
+    assert!(!lat.is_empty() && lat.iter().all(|l| l.abs() < 1000.0), "relay latencies in the host clock are small: {lat:?}");
+}
