@@ -206,30 +206,34 @@ pub struct LoadedView {
     pub sanitized: SanitizeReport,
 }
 
+/// Reads an 8-bit sRGB PNG as linear radiance `srgb_to_linear(v) / exposure`
+/// (pixels at 255 marked clipped).
+pub fn read_png_linear(image_path: &Path, exposure: f64) -> Result<RgbImage, FileError> {
+    let bytes = std::fs::read(image_path).map_err(io_err(image_path))?;
+    let dynimg = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
+        .map_err(|e| FileError::Decode { path: image_path.to_path_buf(), reason: e.to_string() })?;
+    let rgb = match dynimg {
+        image::DynamicImage::ImageRgb8(i) => i,
+        image::DynamicImage::ImageRgba8(i) => image::DynamicImage::ImageRgba8(i).into_rgb8(),
+        image::DynamicImage::ImageLuma8(i) => image::DynamicImage::ImageLuma8(i).into_rgb8(),
+        other => {
+            return Err(FileError::Decode {
+                path: image_path.to_path_buf(),
+                reason: format!("expected an 8-bit sRGB PNG, got {:?}", other.color()),
+            })
+        }
+    };
+    let (w, h) = (rgb.width() as usize, rgb.height() as usize);
+    let px: Vec<[u8; 3]> = rgb.pixels().map(|p| p.0).collect();
+    Ok(linear_from_srgb8(w, h, &px, exposure))
+}
+
 /// Reads a view: an image (`.exr`, `.hdr`, or 8-bit sRGB `.png` decoded as
 /// `srgb_to_linear(v) / exposure`) and its metadata.
 pub fn read_view(image_path: &Path, meta_path: &Path) -> Result<LoadedView, FileError> {
     let meta = read_view_meta(meta_path)?;
     let (image, sanitized) = match ext(image_path).as_str() {
-        "png" => {
-            let bytes = std::fs::read(image_path).map_err(io_err(image_path))?;
-            let dynimg = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-                .map_err(|e| FileError::Decode { path: image_path.to_path_buf(), reason: e.to_string() })?;
-            let rgb = match dynimg {
-                image::DynamicImage::ImageRgb8(i) => i,
-                image::DynamicImage::ImageRgba8(i) => image::DynamicImage::ImageRgba8(i).into_rgb8(),
-                image::DynamicImage::ImageLuma8(i) => image::DynamicImage::ImageLuma8(i).into_rgb8(),
-                other => {
-                    return Err(FileError::Decode {
-                        path: image_path.to_path_buf(),
-                        reason: format!("expected an 8-bit sRGB PNG, got {:?}", other.color()),
-                    })
-                }
-            };
-            let (w, h) = (rgb.width() as usize, rgb.height() as usize);
-            let px: Vec<[u8; 3]> = rgb.pixels().map(|p| p.0).collect();
-            (linear_from_srgb8(w, h, &px, meta.exposure), SanitizeReport::default())
-        }
+        "png" => (read_png_linear(image_path, meta.exposure)?, SanitizeReport::default()),
         "exr" | "hdr" => {
             let l = read_float_image(image_path)?;
             (l.image, l.sanitized)

@@ -12,12 +12,16 @@
 //! * [`render`]: synthetic views written as files.
 //! * [`demo`]: the newcomer's first run.
 //! * [`net`]: the networked peer (library API [`net::Peer`]), discovery and trust.
+//! * [`recording`]: recordings (manifest and frames), and synthetic ones.
+//! * [`replay`]: `gleam-peer run`, a networked peer replaying a recording.
 //! * [`InstantClock`]: the monotonic clock handed to gleam-core for stage times.
 
 pub mod demo;
 pub mod files;
 pub mod net;
+pub mod recording;
 pub mod render;
+pub mod replay;
 pub mod unwrap;
 
 use std::time::Instant;

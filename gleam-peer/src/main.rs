@@ -6,10 +6,19 @@ use gleam_core::compose::ComposerKind;
 use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
+use gleam_peer::net::discovery::{Discovery, MdnsDiscovery, StaticDiscovery};
+use gleam_peer::net::trust::Trust;
+use gleam_peer::net::PeerConfig;
+use gleam_peer::recording::{self, LampState, LightingEvent, SyntheticSpec};
 use gleam_peer::render::{capture_options, render_to_files, Viewpoint};
+use gleam_peer::replay::{self, RunOptions};
 use gleam_peer::unwrap::{format_report, parse_view_arg, UnwrapOptions};
 use gleam_peer::{demo, files, unwrap};
+use gleam_proto::auth::FingerprintPin;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
 
 #[derive(Parser, Debug)]
 #[command(name = "gleam-peer", version, about = "gleam: illumination estimation from a chrome-ball light probe")]
@@ -182,6 +191,110 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Make a recording: frames of the probe from a moving or still camera.
+    Record {
+        /// Render the recording from an environment map (the only source for now).
+        #[arg(long, required = true)]
+        synthetic: bool,
+        /// Environment map (.exr or .hdr); the embedded default when absent.
+        #[arg(long)]
+        env: Option<PathBuf>,
+        /// Azimuth around the probe at the start, degrees.
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        azimuth: f64,
+        /// Elevation above the horizon, degrees.
+        #[arg(long, default_value_t = 20.0, allow_hyphen_values = true)]
+        elevation: f64,
+        /// Distance from the probe centre, metres.
+        #[arg(long, default_value_t = 0.4)]
+        distance: f64,
+        /// Frames to make.
+        #[arg(long, default_value_t = 30)]
+        frames: usize,
+        /// Frames a second.
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// Camera motion: degrees of azimuth a second around the probe.
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        orbit: f64,
+        /// Image width.
+        #[arg(long, default_value_t = 320)]
+        width: usize,
+        /// Image height.
+        #[arg(long, default_value_t = 240)]
+        height: usize,
+        /// Horizontal field of view, degrees.
+        #[arg(long, default_value_t = 60.0)]
+        fov: f64,
+        /// Probe radius, metres.
+        #[arg(long, default_value_t = 0.03)]
+        probe_radius: f64,
+        /// Add a lamp at AZIMUTH:ELEVATION degrees (6 degree disc, radiance 50).
+        #[arg(long, allow_hyphen_values = true)]
+        lamp: Option<String>,
+        /// Switch the lamp off at these times, seconds (repeatable).
+        #[arg(long = "lamp-off-at")]
+        lamp_off_at: Vec<f64>,
+        /// Switch the lamp on at these times, seconds (repeatable).
+        #[arg(long = "lamp-on-at")]
+        lamp_on_at: Vec<f64>,
+        /// Probe id written into the manifest.
+        #[arg(long)]
+        target: Option<String>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Join a room and replay a recording as the camera; write the estimate to --out.
+    Run {
+        /// Room to join.
+        #[arg(long, env = "GLEAM_ROOM", default_value = "classroom")]
+        room: String,
+        /// The room's join secret (as the host prints it).
+        #[arg(long, env = "GLEAM_SECRET", hide_env_values = true)]
+        secret: String,
+        /// Host address (repeatable); without it the host is found over mDNS.
+        #[arg(long = "host")]
+        hosts: Vec<std::net::SocketAddr>,
+        /// The host's certificate fingerprint (16 to 64 hex digits, as printed by gleam-host).
+        #[arg(long)]
+        fingerprint: Option<String>,
+        /// Known-hosts file: the host's fingerprint is remembered there on first use.
+        #[arg(long)]
+        known_hosts: Option<PathBuf>,
+        /// This peer's name.
+        #[arg(long, default_value = "peer")]
+        name: String,
+        /// Probe id (default: the recording's, else "ball").
+        #[arg(long)]
+        target: Option<String>,
+        /// Recording to replay as the camera.
+        #[arg(long)]
+        replay: PathBuf,
+        /// Replay the recording again and again.
+        #[arg(long = "loop")]
+        looping: bool,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Output directory (estimate.exr, sh.json, preview.png, status.json).
+        #[arg(long)]
+        out: PathBuf,
+        /// Milliseconds between rewrites of the outputs.
+        #[arg(long, default_value_t = 1000)]
+        write_interval_ms: u64,
+        /// Width of estimate.exr.
+        #[arg(long, default_value_t = 512, allow_negative_numbers = true)]
+        width: usize,
+        /// Add this to the device clock (simulates a device whose clock is off).
+        #[arg(long, default_value_t = 0, allow_hyphen_values = true)]
+        clock_offset_ms: i64,
+        #[command(flatten)]
+        policy: PolicyArgs,
+        /// Print the summary as one JSON object on the last line.
+        #[arg(long)]
+        json: bool,
+    },
     /// The first run: render views of a map around the probe, unwrap them, compare with the truth.
     Demo {
         /// Environment map (.exr or .hdr); the embedded default when absent.
@@ -219,10 +332,42 @@ fn print_report(r: &unwrap::UnwrapReport, json: bool) -> Result<()> {
     Ok(())
 }
 
+/// `$XDG_CONFIG_HOME/gleam/known_hosts`, else `$HOME/.config/gleam/known_hosts`, else `./gleam-known-hosts`.
+fn default_known_hosts() -> PathBuf {
+    if let Some(x) = std::env::var_os("XDG_CONFIG_HOME").filter(|v| !v.is_empty()) {
+        return PathBuf::from(x).join("gleam/known_hosts");
+    }
+    match std::env::var_os("HOME").filter(|v| !v.is_empty()) {
+        Some(h) => PathBuf::from(h).join(".config/gleam/known_hosts"),
+        None => PathBuf::from("gleam-known-hosts"),
+    }
+}
+
+/// Sets `stop` on Ctrl-C or SIGTERM (a small runtime on its own thread).
+fn watch_signals(stop: Arc<AtomicBool>) {
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
+        rt.block_on(async {
+            #[cfg(unix)]
+            {
+                let Ok(mut term) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) else { return };
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            #[cfg(not(unix))]
+            let _ = tokio::signal::ctrl_c().await;
+        });
+        stop.store(true, Ordering::Relaxed);
+    });
+}
+
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     match cli.command {
@@ -263,6 +408,125 @@ fn main() -> Result<()> {
             let opts = capture_options(ldr_exposure, noise, pose, seed);
             let (img, meta, _) = render_to_files(&map, &vp, &opts, &out)?;
             println!("wrote {} and {}", img.display(), meta.display());
+        }
+        Command::Record {
+            synthetic: _,
+            env,
+            azimuth,
+            elevation,
+            distance,
+            frames,
+            fps,
+            orbit,
+            width,
+            height,
+            fov,
+            probe_radius,
+            lamp,
+            lamp_off_at,
+            lamp_on_at,
+            target,
+            out,
+        } => {
+            let (map, name) = load_env(env.as_deref())?;
+            let lamp = lamp.as_deref().map(recording::parse_direction).transpose()?.map(|d| (d, 6.0, 50.0));
+            let mut lighting = Vec::new();
+            for (times, state) in [(&lamp_off_at, LampState::Off), (&lamp_on_at, LampState::On)] {
+                for t in times {
+                    anyhow::ensure!(t.is_finite() && *t >= 0.0, "lamp switch time {t} must be a non-negative number of seconds");
+                    anyhow::ensure!(lamp.is_some(), "--lamp-off-at and --lamp-on-at need --lamp AZ:EL");
+                    lighting.push(LightingEvent { t_ms: (t * 1000.0).round() as i64, lamp: state });
+                }
+            }
+            lighting.sort_by_key(|e| e.t_ms);
+            let spec = SyntheticSpec {
+                viewpoint: Viewpoint {
+                    azimuth_deg: azimuth,
+                    elevation_deg: elevation,
+                    distance_m: distance,
+                    width,
+                    height,
+                    fov_deg: fov,
+                    probe_radius_m: probe_radius,
+                    timestamp_ms: 0,
+                },
+                frames,
+                fps,
+                orbit_deg_per_s: orbit,
+                lamp,
+                lighting,
+                supersample: 2,
+                target,
+            };
+            let m = recording::record_synthetic(&map, &spec, &out)?;
+            println!("wrote {} frames of {name} to {}", m.frames.len(), out.display());
+        }
+        Command::Run {
+            room,
+            secret,
+            hosts,
+            fingerprint,
+            known_hosts,
+            name,
+            target,
+            replay: replay_dir,
+            looping,
+            duration,
+            out,
+            write_interval_ms,
+            width,
+            clock_offset_ms,
+            policy,
+            json,
+        } => {
+            let (policy, composer) = policy.build()?;
+            let discovery: Arc<dyn Discovery> =
+                if hosts.is_empty() { Arc::new(MdnsDiscovery) } else { Arc::new(StaticDiscovery { addrs: hosts }) };
+            let trust = match (fingerprint, known_hosts) {
+                (Some(fp), _) => Trust::Pinned(FingerprintPin::parse(&fp)?),
+                (None, Some(p)) => Trust::KnownHosts(p),
+                (None, None) => Trust::KnownHosts(default_known_hosts()),
+            };
+            let target = match target {
+                Some(t) => t,
+                None => recording::load(&replay_dir)?.target.unwrap_or_else(|| "ball".into()),
+            };
+            if let Some(d) = duration {
+                anyhow::ensure!(d.is_finite() && d > 0.0, "--duration {d} must be a positive number of seconds");
+            }
+            let mut config = PeerConfig::new(&name, &room, &secret, &target, discovery, trust);
+            config.policy = policy;
+            config.composer = composer;
+            config.device_clock_offset_ms = clock_offset_ms;
+            let opts = RunOptions {
+                config,
+                replay: replay_dir,
+                looping,
+                out,
+                duration: duration.map(Duration::from_secs_f64),
+                write_interval: Duration::from_millis(write_interval_ms),
+                width,
+                progress: true,
+            };
+            let stop = Arc::new(AtomicBool::new(false));
+            watch_signals(stop.clone());
+            let s = replay::run(&opts, &stop)?;
+            let lat = s.relay_latency_ms.map_or("none received".into(), |(a, b)| format!("p50 {a:.1} ms, p99 {b:.1} ms"));
+            println!(
+                "{} frames replayed, outputs written {} times to {}; batches sent {}, received {}, rejected {}; relay latency {lat}",
+                s.frames,
+                s.writes,
+                opts.out.display(),
+                s.status.batches_sent,
+                s.status.batches_received,
+                s.status.batches_rejected
+            );
+            if let Some(f) = &s.status.fatal {
+                println!("not connected: {f}");
+            }
+            if json {
+                println!("{}", serde_json::to_string(&s).context("serialising the summary")?);
+            }
         }
         Command::Demo { env, views, policy, out, json } => {
             let (policy, composer) = policy.build()?;

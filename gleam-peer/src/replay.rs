@@ -1,0 +1,219 @@
+//! `gleam-peer run`: a networked peer whose camera is a recording. It
+//! replays the frames at their own pace (looping if asked), shares samples
+//! with the room, and writes its estimate to `--out` atomically: a reader
+//! never sees a half-written file.
+//!
+//! Files in `--out`, rewritten every `--write-interval-ms`:
+//! `estimate.exr` (equirectangular, conventions of `docs/conventions.md`),
+//! `sh.json` (SH, dominant light, quality factors), `preview.png`,
+//! `status.json` (connection and counters).
+
+use crate::files::{self, FileError};
+use crate::net::{Peer, PeerConfig, PeerStatus, StartError};
+use crate::recording::{self, RecordingError};
+use crate::unwrap::ShFile;
+use gleam_core::estimate::Quality;
+use gleam_core::light::DominantLight;
+use gleam_core::sphere::EquirectMap;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How `run` runs.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The peer.
+    pub config: PeerConfig,
+    /// The recording to replay.
+    pub replay: PathBuf,
+    /// Start again at the end.
+    pub looping: bool,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Stop after this long (default: the recording's length, or forever when looping).
+    pub duration: Option<Duration>,
+    /// How often the outputs are rewritten.
+    pub write_interval: Duration,
+    /// Width of the equirectangular output.
+    pub width: usize,
+    /// Print a progress line every second.
+    pub progress: bool,
+}
+
+/// Why `run` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The recording is invalid.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    /// The peer could not start.
+    #[error(transparent)]
+    Start(#[from] StartError),
+    /// An output could not be written.
+    #[error(transparent)]
+    File(#[from] FileError),
+    /// A frame could not be sampled.
+    #[error("frame {index}: {source}")]
+    Frame {
+        /// Its index.
+        index: usize,
+        /// Why.
+        source: crate::net::SubmitError,
+    },
+    /// An argument is out of range.
+    #[error("{0}")]
+    Argument(String),
+}
+
+/// The SH file of `run`: coefficients plus the rest of the estimate.
+#[derive(Debug, Serialize)]
+struct EstimateFile<'a> {
+    /// Coefficients and their convention.
+    #[serde(flatten)]
+    sh: ShFile,
+    /// The dominant light.
+    light: Option<LightJson>,
+    /// Quality factors.
+    quality: &'a Quality,
+    /// Host-clock time of the estimate, ms.
+    at_host_ms: i64,
+    /// Its number.
+    number: u64,
+}
+
+/// A dominant light in JSON.
+#[derive(Debug, Serialize)]
+struct LightJson {
+    direction: [f32; 3],
+    colour: [f32; 3],
+    intensity: f32,
+    contrast: f32,
+}
+
+impl From<&DominantLight> for LightJson {
+    fn from(l: &DominantLight) -> Self {
+        LightJson { direction: l.direction.to_array(), colour: l.colour.to_array(), intensity: l.intensity, contrast: l.contrast }
+    }
+}
+
+/// What `run` did.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    /// Frames submitted.
+    pub frames: u64,
+    /// Times the outputs were written.
+    pub writes: u64,
+    /// Relay latency of received batches, p50 and p99, ms.
+    pub relay_latency_ms: Option<(f32, f32)>,
+    /// The peer's final status.
+    pub status: PeerStatus,
+}
+
+/// Percentile `q` in [0, 1] of `v` (nearest rank).
+#[must_use]
+pub fn percentile(v: &mut [f32], q: f64) -> Option<f32> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f32::total_cmp);
+    let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+    Some(v[i])
+}
+
+/// Runs until the recording ends (or `duration`, or `stop`).
+pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, RunError> {
+    if !(16..=8192).contains(&opts.width) || opts.width % 2 != 0 {
+        return Err(RunError::Argument(format!("--width {} must be even, 16 to 8192", opts.width)));
+    }
+    if opts.write_interval < Duration::from_millis(10) {
+        return Err(RunError::Argument("--write-interval-ms must be at least 10".into()));
+    }
+    let rec = recording::load(&opts.replay)?;
+    std::fs::create_dir_all(&opts.out).map_err(|e| FileError::Io { path: opts.out.clone(), source: e })?;
+    let peer = Peer::start(opts.config.clone())?;
+    let span = Duration::from_millis(rec.span_ms().max(0) as u64);
+    let frame_gap = if rec.frames.len() > 1 { span / (rec.frames.len() as u32 - 1) } else { Duration::from_millis(33) };
+    let period = span + frame_gap;
+    let duration = opts.duration.or(if opts.looping { None } else { Some(period) });
+    let t0 = Instant::now();
+    let first_t = rec.frames[0].meta.timestamp_ms;
+    let mut next_frame = 0usize;
+    let mut lap = 0u32;
+    let mut last_write = Instant::now() - opts.write_interval;
+    let mut last_progress = Instant::now();
+    let mut writes = 0;
+    let mut frames = 0;
+    loop {
+        if stop.load(Ordering::Relaxed) || duration.is_some_and(|d| t0.elapsed() >= d) {
+            break;
+        }
+        // Submit every frame whose time has come.
+        let elapsed = t0.elapsed();
+        loop {
+            let f = &rec.frames[next_frame];
+            let due = period * lap + Duration::from_millis((f.meta.timestamp_ms - first_t).max(0) as u64);
+            if due > elapsed {
+                break;
+            }
+            peer.submit_frame(&f.image, &f.meta).map_err(|source| RunError::Frame { index: next_frame, source })?;
+            frames += 1;
+            next_frame += 1;
+            if next_frame == rec.frames.len() {
+                if !opts.looping {
+                    break;
+                }
+                next_frame = 0;
+                lap += 1;
+            }
+        }
+        if last_write.elapsed() >= opts.write_interval {
+            if write_outputs(&peer, opts)? {
+                writes += 1;
+            }
+            last_write = Instant::now();
+        }
+        if opts.progress && last_progress.elapsed() >= Duration::from_secs(1) {
+            let st = peer.status();
+            eprintln!(
+                "[{:6.1} s] {} frames, {} estimates, {} | sent {} recv {} rejected {} | samples {:?}",
+                t0.elapsed().as_secs_f64(),
+                st.frames,
+                st.estimates,
+                if st.connected { format!("joined as {}", st.peer_id.unwrap_or(0)) } else { "offline".into() },
+                st.batches_sent,
+                st.batches_received,
+                st.batches_rejected,
+                peer.samples_per_source()
+            );
+            last_progress = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if write_outputs(&peer, opts)? {
+        writes += 1;
+    }
+    let mut lat = peer.latencies_ms();
+    let relay_latency_ms = percentile(&mut lat, 0.5).zip(percentile(&mut lat, 0.99));
+    let status = peer.status();
+    peer.shutdown();
+    Ok(RunSummary { frames, writes, relay_latency_ms, status })
+}
+
+/// Writes the latest estimate (if any) and the status; true when an estimate was written.
+fn write_outputs(peer: &Peer, opts: &RunOptions) -> Result<bool, RunError> {
+    files::write_json(&opts.out.join("status.json"), &peer.status())?;
+    let Some(e) = peer.latest() else { return Ok(false) };
+    let map = EquirectMap::from_cubemap(&e.estimate.composition.cubemap, opts.width);
+    files::write_exr(&opts.out.join("estimate.exr"), map.width, map.height, &map.pixels)?;
+    files::write_png_srgb8(&opts.out.join("preview.png"), map.width, map.height, &files::preview_srgb8(&map.pixels))?;
+    let f = EstimateFile {
+        sh: ShFile::new(&e.estimate.sh),
+        light: e.estimate.light.as_ref().map(LightJson::from),
+        quality: &e.estimate.quality,
+        at_host_ms: e.at_host_ms,
+        number: e.number,
+    };
+    files::write_json(&opts.out.join("sh.json"), &f)?;
+    Ok(true)
+}

@@ -1,0 +1,182 @@
+//! `gleam-peer record` and `gleam-peer run` as a user runs them: recordings
+//! made and replayed by two peer processes through a real host, and bad
+//! recordings refused with errors naming the file and field.
+
+mod support;
+
+use std::path::Path;
+use std::process::{Command, Output};
+use support::*;
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_gleam-peer"));
+    c.env("RUST_LOG", "warn");
+    c
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn record(dir: &Path, azimuth: &str, extra: &[&str]) {
+    let size: &[&str] = if extra.contains(&"--width") { &[] } else { &["--width", "160", "--height", "120"] };
+    let o = bin()
+        .args(["record", "--synthetic", "--azimuth", azimuth, "--frames", "8", "--fps", "30"])
+        .args(size)
+        .args(["--distance", "0.3", "--target", "ball", "--out"])
+        .arg(dir)
+        .args(extra)
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+fn manifest(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).expect("manifest")).expect("json")
+}
+
+fn write_manifest(dir: &Path, v: &serde_json::Value) {
+    std::fs::write(dir.join("manifest.json"), serde_json::to_string_pretty(v).expect("json")).expect("write");
+}
+
+#[test]
+fn record_makes_a_valid_recording_with_lighting_changes() {
+    let t = tempfile::tempdir().expect("tempdir");
+    let dir = t.path().join("rec");
+    record(&dir, "30", &["--lamp", "90:30", "--lamp-off-at", "0.1", "--orbit", "20"]);
+    let rec = gleam_peer::recording::load(&dir).expect("loads");
+    assert_eq!(rec.frames.len(), 8);
+    assert_eq!(rec.target.as_deref(), Some("ball"));
+    assert_eq!(rec.lighting.len(), 1);
+    // The camera orbits: the last frame's azimuth is 20 deg/s later.
+    let (a, b) = (rec.frames[0].meta.translation, rec.frames[7].meta.translation);
+    let angle = a.angle_between(b).to_degrees();
+    assert!((angle - 20.0 * 7.0 / 30.0).abs() < 0.5, "orbit angle {angle}");
+    // The lamp (90:30, radiance 50) lights the first frame's ball and not the last.
+    let peak = |i: usize| rec.frames[i].image.pixels.iter().map(|p| p.max_element()).fold(0f32, f32::max);
+    assert!(peak(0) > 40.0 && peak(7) < 40.0, "lamp on then off: peaks {} {}", peak(0), peak(7));
+}
+
+#[test]
+fn bad_recordings_are_refused_naming_file_and_field() {
+    let t = tempfile::tempdir().expect("tempdir");
+    let good = t.path().join("good");
+    record(&good, "0", &[]);
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(&str, Edit, &str)> = vec![
+        ("format", Box::new(|m| m["format"] = "gleam-recording/9".into()), "format"),
+        ("order", Box::new(|m| m["frames"][3]["timestamp_ms"] = (-5).into()), "frames[3].timestamp_ms"),
+        ("escape", Box::new(|m| m["frames"][2]["image"] = "../../etc/passwd".into()), "frames[2].image"),
+        ("missing", Box::new(|m| m["frames"][1]["image"] = "nope.exr".into()), "frames[1]"),
+        ("rotation", Box::new(|m| m["frames"][0]["world_from_camera"]["rotation"][0] = 2.0.into()), "frames[0]"),
+        ("intrinsics", Box::new(|m| m["fx"] = (-3.0).into()), "fx"),
+        ("unknown", Box::new(|m| m["colour"] = 1.into()), "unknown field"),
+        ("empty", Box::new(|m| m["frames"] = serde_json::json!([])), "frames"),
+    ];
+    for (name, edit, want) in cases {
+        let dir = t.path().join(name);
+        std::fs::create_dir_all(&dir).expect("dir");
+        for e in std::fs::read_dir(&good).expect("list") {
+            let e = e.expect("entry");
+            std::fs::copy(e.path(), dir.join(e.file_name())).expect("copy");
+        }
+        let mut m = manifest(&dir);
+        edit(&mut m);
+        write_manifest(&dir, &m);
+        let o = bin()
+            .args(["run", "--secret", "x", "--host", "127.0.0.1:9", "--fingerprint", "00112233445566778899", "--duration", "1", "--replay"])
+            .arg(&dir)
+            .arg("--out")
+            .arg(t.path().join("out"))
+            .output()
+            .expect("runs");
+        let s = text(&o);
+        assert!(!o.status.success(), "{name}: accepted: {s}");
+        assert!(s.contains("manifest.json") && s.contains(want), "{name}: expected `{want}` and the manifest's path in: {s}");
+        assert!(!s.contains("panicked"), "{name}: {s}");
+    }
+    // A frame image of the wrong size names the image.
+    let dir = t.path().join("size");
+    record(&dir, "0", &[]);
+    let small = t.path().join("small");
+    record(&small, "0", &["--width", "80", "--height", "60"]);
+    std::fs::copy(small.join("frame-00004.exr"), dir.join("frame-00004.exr")).expect("copy");
+    let o = bin()
+        .args(["run", "--secret", "x", "--host", "127.0.0.1:9", "--duration", "1", "--replay"])
+        .arg(&dir)
+        .arg("--out")
+        .arg(t.path().join("o2"))
+        .output()
+        .expect("runs");
+    let s = text(&o);
+    assert!(!o.status.success() && s.contains("frame-00004.exr") && s.contains("80x60"), "{s}");
+}
+
+#[test]
+fn two_peer_processes_share_samples_through_a_host() {
+    let t = tempfile::tempdir().expect("tempdir");
+    let host = TestHost::start(&t.path().join("host"), localhost(), |_| {});
+    let (ra, rb) = (t.path().join("ra"), t.path().join("rb"));
+    record(&ra, "0", &[]);
+    record(&rb, "180", &[]);
+    let addr = host.addr.to_string();
+    let spawn = |rec: &Path, out: &Path, name: &str, trust: &[&str]| {
+        bin()
+            .args(["run", "--room", ROOM, "--secret", &host.secret, "--host", &addr, "--name", name, "--loop", "--duration", "3"])
+            .args(["--write-interval-ms", "200", "--policy", "MV5", "--json", "--replay"])
+            .arg(rec)
+            .arg("--out")
+            .arg(out)
+            .args(trust)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawns")
+    };
+    let kh = t.path().join("known_hosts");
+    let kh_s = kh.to_string_lossy().to_string();
+    let a = spawn(&ra, &t.path().join("oa"), "ana", &["--fingerprint", &host.fingerprint[..16]]);
+    let b = spawn(&rb, &t.path().join("ob"), "bo", &["--known-hosts", &kh_s]);
+    for (p, out) in [(a, "oa"), (b, "ob")] {
+        let o = p.wait_with_output().expect("exits");
+        let s = text(&o);
+        assert!(o.status.success(), "{s}");
+        let last = String::from_utf8_lossy(&o.stdout).lines().last().expect("summary").to_string();
+        let j: serde_json::Value = serde_json::from_str(&last).expect("json summary");
+        assert!(j["status"]["batches_received"].as_u64().expect("count") > 10, "{out}: received from the other peer: {s}");
+        assert_eq!(j["status"]["batches_rejected"].as_u64(), Some(0), "{s}");
+        let dir = t.path().join(out);
+        let (map, _) = gleam_peer::files::read_env_map(&dir.join("estimate.exr")).expect("estimate.exr reads back");
+        assert_eq!((map.width, map.height), (512, 256));
+        assert!(map.pixels.iter().all(|p| p.is_finite() && p.min_element() >= 0.0));
+        let sh: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sh.json")).expect("sh")).expect("json");
+        assert_eq!(sh["coefficients"].as_array().map(Vec::len), Some(9));
+        assert!(sh["quality"]["per_source"].as_object().is_some_and(|m| m.len() == 2), "both sources in the estimate: {sh}");
+        assert!(dir.join("preview.png").exists() && dir.join("status.json").exists());
+        // No temporary file is left behind by the atomic writes.
+        let leftovers: Vec<_> = std::fs::read_dir(&dir).expect("list").filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
+        assert_eq!(leftovers.len(), 4, "{leftovers:?}");
+    }
+    let remembered = std::fs::read_to_string(&kh).expect("first use remembered");
+    assert!(remembered.contains(&host.fingerprint));
+}
+
+#[test]
+fn run_with_a_wrong_secret_says_so_and_keeps_composing_alone() {
+    let t = tempfile::tempdir().expect("tempdir");
+    let host = TestHost::start(&t.path().join("host"), localhost(), |_| {});
+    let rec = t.path().join("r");
+    record(&rec, "0", &[]);
+    let o = bin()
+        .args(["run", "--room", ROOM, "--secret", "wrong-secret", "--host", &host.addr.to_string(), "--fingerprint", &host.fingerprint])
+        .args(["--duration", "1.5", "--loop", "--write-interval-ms", "100", "--replay"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(t.path().join("o"))
+        .output()
+        .expect("runs");
+    let s = text(&o);
+    assert!(o.status.success(), "{s}");
+    assert!(s.contains("not connected") && s.contains("wrong room secret"), "{s}");
+    assert!(t.path().join("o/estimate.exr").exists(), "composed from its own samples: {s}");
+}
