@@ -138,22 +138,29 @@ pub fn oct_encode(dir: Vec3) -> (u16, u16) {
 #[must_use]
 pub fn rgb9e5_encode(c: Vec3) -> (u32, bool) {
     let clamped = c.max_element() > RGB9E5_MAX;
-    let r = c.x.clamp(0.0, RGB9E5_MAX) as f64;
-    let g = c.y.clamp(0.0, RGB9E5_MAX) as f64;
-    let b = c.z.clamp(0.0, RGB9E5_MAX) as f64;
+    let r = c.x.clamp(0.0, RGB9E5_MAX);
+    let g = c.y.clamp(0.0, RGB9E5_MAX);
+    let b = c.z.clamp(0.0, RGB9E5_MAX);
     let m = r.max(g).max(b);
-    if m < 2f64.powi(-24) * 0.5 {
+    if m < 2f32.powi(-25) {
         return (0, clamped);
     }
-    let mut e = (m.log2().floor() as i32).max(-16) + 16;
-    let mut scale = 2f64.powi(e - 24);
-    if (m / scale + 0.5).floor() >= 512.0 {
+    // ⌊log2 m⌋ exactly from the f32 exponent bits (m is normal here).
+    let floor_log2 = ((m.to_bits() >> 23) & 0xff) as i32 - 127;
+    let mut e = floor_log2.max(-16) + 16;
+    let mut scale = exp2i(e - 24);
+    if (m as f64 / scale + 0.5).floor() >= 512.0 {
         e += 1;
         scale *= 2.0;
     }
-    let q = |v: f64| ((v / scale + 0.5).floor() as u32).min(511);
+    let q = |v: f32| ((v as f64 / scale + 0.5).floor() as u32).min(511);
     let code = q(r) | (q(g) << 9) | (q(b) << 18) | ((e as u32) << 27);
     (code, clamped)
+}
+
+/// 2^k for small k, exactly.
+fn exp2i(k: i32) -> f64 {
+    f64::from_bits(((k + 1023) as u64) << 52)
 }
 
 /// Decodes RGB9E5: c = mantissa · 2^(e − 24).

@@ -173,8 +173,43 @@ pub struct SampleBatch {
     pub capture_ms: i64,
     /// Camera position relative to the probe centre, metres (world axes).
     pub camera_from_probe: [f32; 3],
-    /// The samples, 12 bytes each ([`crate::codec`]).
+    /// The samples, 12 bytes each ([`crate::codec`]). On the wire: varint
+    /// length, then the bytes (postcard's layout of a byte sequence, written
+    /// in one piece).
+    #[serde(with = "raw_bytes")]
     pub samples: Vec<u8>,
+}
+
+/// Serialises a `Vec<u8>` as one byte string rather than element by
+/// element: the same postcard bytes (varint length + raw bytes), in one copy.
+mod raw_bytes {
+    use serde::{de, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[u8], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(v)
+    }
+
+    struct V;
+
+    impl<'de> de::Visitor<'de> for V {
+        type Value = Vec<u8>;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("a byte string")
+        }
+        fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<Vec<u8>, E> {
+            Ok(v.to_vec())
+        }
+        fn visit_byte_buf<E: de::Error>(self, v: Vec<u8>) -> Result<Vec<u8>, E> {
+            Ok(v)
+        }
+        fn visit_borrowed_bytes<E: de::Error>(self, v: &'de [u8]) -> Result<Vec<u8>, E> {
+            Ok(v.to_vec())
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
+        d.deserialize_byte_buf(V)
+    }
 }
 
 impl SampleBatch {

@@ -83,6 +83,30 @@ fn the_layout_of_a_hello_is_the_documented_one() {
 }
 
 #[test]
+fn the_layout_of_a_sample_batch_is_the_documented_one() {
+    // source u32 varint, target string, sequence u32 varint, capture_ms i64
+    // zigzag varint, camera_from_probe 3 x f32 little-endian, samples varint
+    // length + raw bytes.
+    let m = Message::SampleBatch(SampleBatch {
+        source: 300,
+        target: "b".into(),
+        sequence: 1,
+        capture_ms: -2,
+        camera_from_probe: [1.0, 0.0, -0.5],
+        samples: vec![9; 12],
+    });
+    let mut want = vec![0u8, 0, 0, 0, 1, 6, 0xAC, 0x02, 1, b'b', 1, 3];
+    for v in [1.0f32, 0.0, -0.5] {
+        want.extend_from_slice(&v.to_le_bytes());
+    }
+    want.push(12);
+    want.extend_from_slice(&[9; 12]);
+    let len = (want.len() - 4) as u32;
+    want[..4].copy_from_slice(&len.to_le_bytes());
+    assert_eq!(encode_frame(1, &m).expect("encodes"), want);
+}
+
+#[test]
 fn kinds_are_checked_against_version_and_sender() {
     let hello = encode_frame(1, &all_messages()[0]).expect("encodes");
     // From the wrong side.

@@ -34,6 +34,32 @@ struct Sweep {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Relay latency (p50, p99) and host CPU and memory with N clients on loopback.
+    RelayBench {
+        /// Numbers of peers, one run each.
+        #[arg(long, value_delimiter = ',', default_value = "2,8")]
+        peers: Vec<usize>,
+        /// Batches a second from each peer.
+        #[arg(long, default_value_t = 30.0)]
+        rate: f64,
+        /// Samples a batch.
+        #[arg(long, default_value_t = 2000)]
+        samples: usize,
+        /// Measured seconds a run (after 1.5 s of warm-up).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Also write every figure as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// The host as its own process, for relay-bench (not for classrooms: use gleam-host).
+    #[command(hide = true)]
+    Host {
+        #[arg(long)]
+        state_dir: PathBuf,
+        #[arg(long, default_value_t = 64)]
+        queue: usize,
+    },
     /// Ground-truth error of unwrap with N synthetic views, HDR and 8-bit, both composers, beside the plain unwrap.
     EstimatorError {
         #[command(flatten)]
@@ -120,6 +146,34 @@ fn summary(rows: &[Row], views: &[usize]) -> String {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::RelayBench { peers, rate, samples, seconds, json } => {
+            let mut all = Vec::new();
+            println!("| peers | batches/s each | samples/batch | frame bytes | sent | received | p50 ms | p99 ms | max ms | host CPU % | host RSS MiB | host peak MiB |");
+            println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+            for n in peers {
+                let f = gleam_sim::relaybench::run(n, rate, samples, seconds)?;
+                println!(
+                    "| {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} |",
+                    f.peers,
+                    f.rate_hz,
+                    f.samples,
+                    f.frame_bytes,
+                    f.sent,
+                    f.received,
+                    f.latency_ms.0,
+                    f.latency_ms.1,
+                    f.latency_ms.2,
+                    f.host_cpu_percent,
+                    f.host_rss_mib,
+                    f.host_peak_rss_mib
+                );
+                all.push(f);
+            }
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&all)?).with_context(|| format!("{}", p.display()))?;
+            }
+        }
+        Command::Host { state_dir, queue } => gleam_sim::relaybench::host_main(&state_dir, queue)?,
         Command::EstimatorError { sweep: Sweep { maps_dir, maps, views }, policy, samples, sharpness, radius, json } => {
             let mut p = Policy::preset(&policy)?;
             if let Some(n) = samples {
