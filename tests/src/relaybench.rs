@@ -124,17 +124,27 @@ fn unix_ms() -> i64 {
 /// Sent-time of every (source, sequence), shared by all clients.
 type SentAt = Arc<Mutex<HashMap<(u32, u32), Instant>>>;
 
-async fn client(
-    host: Arc<(SocketAddr, String, String)>,
-    index: usize,
+/// What every client of one run shares.
+struct Bench {
+    /// Host address, secret, fingerprint.
+    host: (SocketAddr, String, String),
+    /// Batches a second.
     rate: f64,
-    samples: Arc<Vec<u8>>,
+    /// The encoded samples of every batch.
+    samples: Vec<u8>,
+    /// When each batch was written.
     sent_at: SentAt,
-    lat: Arc<Mutex<Vec<f64>>>,
-    window: Arc<(Instant, Instant)>,
-    counts: Arc<Mutex<(u64, u64)>>,
-) -> Result<()> {
-    let (addr, secret, fp) = (&host.0, &host.1, &host.2);
+    /// Latencies measured, ms.
+    lat: Mutex<Vec<f64>>,
+    /// The measured window.
+    window: (Instant, Instant),
+    /// Batches sent and received in the window.
+    counts: Mutex<(u64, u64)>,
+}
+
+async fn client(bench: Arc<Bench>, index: usize) -> Result<()> {
+    let (addr, secret, fp) = (&bench.host.0, &bench.host.1, &bench.host.2);
+    let rate = bench.rate;
     let provider = Arc::new(rustls::crypto::aws_lc_rs::default_provider());
     let pin = FingerprintPin::parse(fp)?;
     let verifier = Arc::new(FingerprintVerifier::new(Expect::Pin(pin, "bench".into()), provider.clone()));
@@ -168,11 +178,9 @@ async fn client(
         Message::Welcome(w) => w.peer_id,
         m => bail!("expected welcome, got {m:?}"),
     };
-    let (start, end) = *window;
+    let (start, end) = bench.window;
     let reader = {
-        let sent_at = sent_at.clone();
-        let lat = lat.clone();
-        let counts = counts.clone();
+        let bench = bench.clone();
         tokio::spawn(async move {
             let mut prefix = [0u8; 4];
             loop {
@@ -186,11 +194,11 @@ async fn client(
                 }
                 let now = Instant::now();
                 if let Ok(Message::SampleBatch(b)) = decode_body(&body, 1, Sender::Host) {
-                    let t = sent_at.lock().unwrap_or_else(|p| p.into_inner()).get(&(b.source, b.sequence)).copied();
+                    let t = bench.sent_at.lock().unwrap_or_else(|p| p.into_inner()).get(&(b.source, b.sequence)).copied();
                     if let Some(t) = t {
                         if t >= start && t < end {
-                            lat.lock().unwrap_or_else(|p| p.into_inner()).push((now - t).as_secs_f64() * 1e3);
-                            counts.lock().unwrap_or_else(|p| p.into_inner()).1 += 1;
+                            bench.lat.lock().unwrap_or_else(|p| p.into_inner()).push((now - t).as_secs_f64() * 1e3);
+                            bench.counts.lock().unwrap_or_else(|p| p.into_inner()).1 += 1;
                         }
                     }
                 }
@@ -211,14 +219,14 @@ async fn client(
             sequence: seq,
             capture_ms: unix_ms(),
             camera_from_probe: [0.0, 0.0, 0.4],
-            samples: samples.as_ref().clone(),
+            samples: bench.samples.clone(),
         };
         let f = encode_frame(1, &Message::SampleBatch(b))?;
         let t = Instant::now();
-        sent_at.lock().unwrap_or_else(|p| p.into_inner()).insert((peer_id, seq), t);
+        bench.sent_at.lock().unwrap_or_else(|p| p.into_inner()).insert((peer_id, seq), t);
         send.write_all(&f).await?;
         if t >= start && t < end {
-            counts.lock().unwrap_or_else(|p| p.into_inner()).0 += 1;
+            bench.counts.lock().unwrap_or_else(|p| p.into_inner()).0 += 1;
         }
     }
     reader.abort();
@@ -262,7 +270,7 @@ pub fn run(peers: usize, rate: f64, samples: usize, seconds: f64) -> Result<Rela
     anyhow::ensure!((2..=64).contains(&peers), "--peers must be 2 to 64");
     anyhow::ensure!(rate > 0.0 && rate <= 60.0, "--rate must be in (0, 60]");
     anyhow::ensure!((1..=8192).contains(&samples), "--samples must be 1 to 8192");
-    anyhow::ensure!(seconds >= 1.0 && seconds <= 600.0, "--seconds must be 1 to 600");
+    anyhow::ensure!((1.0..=600.0).contains(&seconds), "--seconds must be 1 to 600");
     let dir = tempfile_dir()?;
     let host = spawn_host(&dir, 64)?;
     let pid = host.child.id();
@@ -287,12 +295,15 @@ pub fn run(peers: usize, rate: f64, samples: usize, seconds: f64) -> Result<Rela
     let warmup = Duration::from_secs(1);
     let t_start = Instant::now() + warmup + Duration::from_millis(500);
     let t_end = t_start + Duration::from_secs_f64(seconds);
-    let window = Arc::new((t_start, t_end));
-    let info = Arc::new((host.addr, host.secret.clone(), host.fingerprint.clone()));
-    let sent_at: SentAt = Arc::new(Mutex::new(HashMap::new()));
-    let lat = Arc::new(Mutex::new(Vec::new()));
-    let counts = Arc::new(Mutex::new((0u64, 0u64)));
-    let enc = Arc::new(enc);
+    let bench = Arc::new(Bench {
+        host: (host.addr, host.secret.clone(), host.fingerprint.clone()),
+        rate,
+        samples: enc,
+        sent_at: Arc::new(Mutex::new(HashMap::new())),
+        lat: Mutex::new(Vec::new()),
+        window: (t_start, t_end),
+        counts: Mutex::new((0, 0)),
+    });
     let tck = clk_tck();
     let figures = rt.block_on(async {
         let mut tasks = Vec::new();
@@ -319,8 +330,8 @@ pub fn run(peers: usize, rate: f64, samples: usize, seconds: f64) -> Result<Rela
         for t in tasks {
             t.await??;
         }
-        let mut l = lat.lock().unwrap_or_else(|p| p.into_inner()).clone();
-        let (sent, received) = *counts.lock().unwrap_or_else(|p| p.into_inner());
+        let mut l = bench.lat.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let (sent, received) = *bench.counts.lock().unwrap_or_else(|p| p.into_inner());
         Ok::<_, anyhow::Error>(RelayFigures {
             peers,
             rate_hz: rate,
