@@ -308,16 +308,7 @@ pub fn run(peers: usize, rate: f64, samples: usize, seconds: f64) -> Result<Rela
     let figures = rt.block_on(async {
         let mut tasks = Vec::new();
         for i in 0..peers {
-            tasks.push(tokio::spawn(client(
-                info.clone(),
-                i,
-                rate,
-                enc.clone(),
-                sent_at.clone(),
-                lat.clone(),
-                window.clone(),
-                counts.clone(),
-            )));
+            tasks.push(tokio::spawn(client(bench.clone(), i)));
         }
         tokio::time::sleep_until(t_start.into()).await;
         let c0 = cpu_ticks(pid)?;
