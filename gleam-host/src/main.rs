@@ -64,24 +64,26 @@ fn check(args: &Args) -> Result<()> {
     Ok(())
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
+/// Resolves on Ctrl-C or SIGTERM. The handlers are installed when this is
+/// called, not when it is first polled, so a signal that arrives while the
+/// host is still starting is not lost (nor does it kill the process).
+fn shutdown_signal() -> Result<impl std::future::Future<Output = ()>> {
     #[cfg(unix)]
     {
-        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(s) => s,
-            Err(_) => {
-                let _ = ctrl_c.await;
-                return;
+        use tokio::signal::unix::{signal, SignalKind};
+        let mut int = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+        let mut term = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
+        Ok(async move {
+            tokio::select! {
+                _ = int.recv() => {}
+                _ = term.recv() => {}
             }
-        };
-        tokio::select! {
-            _ = ctrl_c => {}
-            _ = term.recv() => {}
-        }
+        })
     }
     #[cfg(not(unix))]
-    let _ = ctrl_c.await;
+    Ok(async {
+        let _ = tokio::signal::ctrl_c().await;
+    })
 }
 
 #[tokio::main]
@@ -93,6 +95,7 @@ async fn main() -> Result<()> {
         .init();
     let args = Args::parse();
     check(&args)?;
+    let shutdown = shutdown_signal()?;
     let st = state::load_or_create(&args.state_dir, args.secret.as_deref())
         .with_context(|| format!("state directory {}", args.state_dir.display()))?;
     let ep = endpoint(args.bind, st.cert.clone(), st.key.clone_key())?;
@@ -122,6 +125,6 @@ async fn main() -> Result<()> {
     config.max_batches_per_s = args.max_batches_per_s;
     config.queue_frames = args.queue;
     let server = Server::new(ep, config, HostClock::new(), Duration::from_secs(args.stats_interval_s));
-    server.run(shutdown_signal()).await;
+    server.run(shutdown).await;
     Ok(())
 }

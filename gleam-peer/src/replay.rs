@@ -138,20 +138,63 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, RunError>
     let duration = opts.duration.or(if opts.looping { None } else { Some(period) });
     let t0 = Instant::now();
     let first_t = rec.frames[0].meta.timestamp_ms;
+    let done = AtomicBool::new(false);
+    let writes = std::sync::atomic::AtomicU64::new(0);
+    // Outputs are written on their own thread, so slow disks or a loaded
+    // machine never hold up the camera's frames.
+    let frames = std::thread::scope(|scope| -> Result<u64, RunError> {
+        let writer = scope.spawn(|| -> Result<(), RunError> {
+            while !done.load(Ordering::Relaxed) {
+                if write_outputs(&peer, opts)? {
+                    writes.fetch_add(1, Ordering::Relaxed);
+                }
+                let until = Instant::now() + opts.write_interval;
+                while Instant::now() < until && !done.load(Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+            }
+            Ok(())
+        });
+        let result = replay_frames(&rec, &peer, opts, stop, duration, period, first_t, t0);
+        done.store(true, Ordering::Relaxed);
+        let w = writer.join().unwrap_or(Ok(()));
+        let frames = result?;
+        w?;
+        Ok(frames)
+    })?;
+    if write_outputs(&peer, opts)? {
+        writes.fetch_add(1, Ordering::Relaxed);
+    }
+    let writes = writes.load(Ordering::Relaxed);
+    let mut lat = peer.latencies_ms();
+    let relay_latency_ms = percentile(&mut lat, 0.5).zip(percentile(&mut lat, 0.99));
+    let status = peer.status();
+    peer.shutdown();
+    Ok(RunSummary { frames, writes, relay_latency_ms, status })
+}
+
+/// Submits every frame when its time comes, until the end, `duration` or `stop`.
+#[allow(clippy::too_many_arguments)]
+fn replay_frames(
+    rec: &recording::Recording,
+    peer: &Peer,
+    opts: &RunOptions,
+    stop: &AtomicBool,
+    duration: Option<Duration>,
+    period: Duration,
+    first_t: i64,
+    t0: Instant,
+) -> Result<u64, RunError> {
     let mut next_frame = 0usize;
     let mut lap = 0u32;
-    let mut last_write = Instant::now() - opts.write_interval;
-    let mut last_progress = Instant::now();
-    let mut writes = 0;
     let mut frames = 0;
+    let mut last_progress = Instant::now();
     loop {
         if stop.load(Ordering::Relaxed) || duration.is_some_and(|d| t0.elapsed() >= d) {
-            break;
+            return Ok(frames);
         }
-        // Submit every frame whose time has come.
         let elapsed = t0.elapsed();
-        loop {
-            let f = &rec.frames[next_frame];
+        while let Some(f) = rec.frames.get(next_frame) {
             let due = period * lap + Duration::from_millis((f.meta.timestamp_ms - first_t).max(0) as u64);
             if due > elapsed {
                 break;
@@ -159,24 +202,15 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, RunError>
             peer.submit_frame(&f.image, &f.meta).map_err(|source| RunError::Frame { index: next_frame, source })?;
             frames += 1;
             next_frame += 1;
-            if next_frame == rec.frames.len() {
-                if !opts.looping {
-                    break;
-                }
+            if next_frame == rec.frames.len() && opts.looping {
                 next_frame = 0;
                 lap += 1;
             }
         }
-        if last_write.elapsed() >= opts.write_interval {
-            if write_outputs(&peer, opts)? {
-                writes += 1;
-            }
-            last_write = Instant::now();
-        }
         if opts.progress && last_progress.elapsed() >= Duration::from_secs(1) {
             let st = peer.status();
             eprintln!(
-                "[{:6.1} s] {} frames, {} estimates, {} | sent {} recv {} rejected {} | samples {:?}",
+                "[{:6.1} s] {} frames, {} estimates, {} | sent {} recv {} rejected {} | live samples by source {:?}",
                 t0.elapsed().as_secs_f64(),
                 st.frames,
                 st.estimates,
@@ -188,16 +222,8 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, RunError>
             );
             last_progress = Instant::now();
         }
-        std::thread::sleep(Duration::from_millis(5));
+        std::thread::sleep(Duration::from_millis(2));
     }
-    if write_outputs(&peer, opts)? {
-        writes += 1;
-    }
-    let mut lat = peer.latencies_ms();
-    let relay_latency_ms = percentile(&mut lat, 0.5).zip(percentile(&mut lat, 0.99));
-    let status = peer.status();
-    peer.shutdown();
-    Ok(RunSummary { frames, writes, relay_latency_ms, status })
 }
 
 /// Writes the latest estimate (if any) and the status; true when an estimate was written.

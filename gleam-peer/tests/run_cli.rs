@@ -180,3 +180,26 @@ fn run_with_a_wrong_secret_says_so_and_keeps_composing_alone() {
     assert!(s.contains("not connected") && s.contains("wrong room secret"), "{s}");
     assert!(t.path().join("o/estimate.exr").exists(), "composed from its own samples: {s}");
 }
+
+#[test]
+fn run_without_loop_stops_at_the_end_of_the_recording() {
+    let t = tempfile::tempdir().expect("tempdir");
+    let host = TestHost::start(&t.path().join("host"), localhost(), |_| {});
+    let rec = t.path().join("r");
+    record(&rec, "0", &[]);
+    let start = std::time::Instant::now();
+    let o = bin()
+        .args(["run", "--room", ROOM, "--secret", &host.secret, "--host", &host.addr.to_string(), "--fingerprint", &host.fingerprint])
+        .args(["--json", "--replay"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(t.path().join("o"))
+        .output()
+        .expect("runs");
+    let s = text(&o);
+    assert!(o.status.success(), "{s}");
+    let last = String::from_utf8_lossy(&o.stdout).lines().last().expect("summary").to_string();
+    let j: serde_json::Value = serde_json::from_str(&last).expect("json");
+    assert_eq!(j["frames"].as_u64(), Some(8), "every frame once: {s}");
+    assert!(start.elapsed() < std::time::Duration::from_secs(20), "it ended by itself");
+}
