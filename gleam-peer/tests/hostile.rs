@@ -117,3 +117,31 @@ fn a_peer_that_stops_reading_does_not_stall_the_others() {
     assert!(st.dropped_full > 0, "what did not fit was dropped and counted: {st:?}");
     drop(stuck);
 }
+
+#[test]
+fn a_peer_that_crashes_does_not_disturb_the_others() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let env = env();
+    let (fa, fb) = (frame(&env, 0.0), frame(&env, 180.0));
+    let a = Peer::start(peer_config(&host, "ana", "ball")).expect("a");
+    let b = Peer::start(peer_config(&host, "bo", "ball")).expect("b");
+    // The crashing client runs on its own runtime; dropping the runtime kills
+    // its tasks mid-connection: no bye, no close frame.
+    let crash_rt = rt();
+    let crashed_id = crash_rt.block_on(async { RawClient::join(&host, "crashy", "ball").await.peer_id });
+    assert!(wait(Duration::from_secs(10), || a.status().connected && b.status().connected));
+    assert!(wait(Duration::from_secs(5), || a.status().roster.contains_key(&crashed_id)));
+    drop(crash_rt);
+    let before = a.status().batches_received;
+    // The others keep relaying while the host waits out the crashed peer's idle timeout (10 s).
+    let id_b = b.status().peer_id.expect("b");
+    let ok = wait_feeding(&[(&a, &fa), (&b, &fb)], Duration::from_secs(20), || !a.status().roster.contains_key(&crashed_id));
+    assert!(ok, "the host notices the crash and tells the room: {:?}", a.status().roster);
+    let mid = a.status().batches_received;
+    assert!(!wait_feeding(&[(&a, &fa), (&b, &fb)], Duration::from_secs(1), || false));
+    let after = a.status().batches_received;
+    assert!(after > before && after >= mid + 15, "a kept receiving from b: {before} -> {mid} -> {after}");
+    assert!(a.samples_per_source().contains_key(&id_b));
+    assert_eq!(host.stats.stats().peers, 2);
+}
