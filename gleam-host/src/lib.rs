@@ -8,8 +8,10 @@
 //! * [`state`]: the state directory (certificate, key, join secret).
 //! * [`server`]: the QUIC endpoint and the tasks that drive the relay.
 //! * [`mdns`]: the `_gleam._udp.local.` advertisement.
+//! * [`embedded`]: a host on its own thread, for harnesses and tests.
 //! * [`HostClock`]: the host clock, milliseconds, that every age is measured in.
 
+pub mod embedded;
 pub mod mdns;
 pub mod server;
 pub mod state;

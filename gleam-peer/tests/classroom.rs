@@ -9,7 +9,7 @@ use support::*;
 #[test]
 fn batches_relay_within_a_target_and_never_across() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let host = start_host(dir.path(), localhost(), |_| {});
     let env = env();
     let (fa, fb, fc) = (frame(&env, 0.0), frame(&env, 120.0), frame(&env, 240.0));
     let a = Peer::start(peer_config(&host, "ana", "ball")).expect("start a");
@@ -49,7 +49,7 @@ fn batches_relay_within_a_target_and_never_across() {
 #[test]
 fn peers_reconnect_after_a_host_restart() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let host = start_host(dir.path(), localhost(), |_| {});
     let addr = host.addr;
     let env = env();
     let (fa, fb) = (frame(&env, 0.0), frame(&env, 180.0));
@@ -61,7 +61,7 @@ fn peers_reconnect_after_a_host_restart() {
     // Without a host, a keeps composing from its own samples.
     assert!(wait_feeding(&[(&a, &fa)], Duration::from_secs(5), || a.latest().is_some_and(|e| e.estimate.quality.samples_used > 0)));
     // Same port, same state directory: same fingerprint, so the pins hold.
-    let host = TestHost::start(dir.path(), addr, |_| {});
+    let host = start_host(dir.path(), addr, |_| {});
     assert!(
         wait_feeding(&[(&a, &fa), (&b, &fb)], Duration::from_secs(15), || a.status().sessions >= 2 && b.status().sessions >= 2),
         "both reconnect by themselves: {:?}",
@@ -75,7 +75,7 @@ fn peers_reconnect_after_a_host_restart() {
 #[test]
 fn wrong_secret_and_wrong_fingerprint_are_refused_clearly() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let host = start_host(dir.path(), localhost(), |_| {});
     let mut bad_secret = peer_config(&host, "eve", "ball");
     bad_secret.secret = "not-the-secret".into();
     let e = Peer::start(bad_secret).expect("starts");
@@ -96,7 +96,7 @@ fn wrong_secret_and_wrong_fingerprint_are_refused_clearly() {
 #[test]
 fn peers_with_skewed_clocks_age_samples_consistently() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let host = start_host(dir.path(), localhost(), |_| {});
     let env = env();
     let (fa, fb) = (frame(&env, 30.0), frame(&env, 210.0));
     let mut ca = peer_config(&host, "ahead", "ball");

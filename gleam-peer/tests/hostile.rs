@@ -17,7 +17,7 @@ fn rt() -> tokio::runtime::Runtime {
 #[test]
 fn hostile_batches_are_rejected_without_affecting_anyone() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let host = start_host(dir.path(), localhost(), |_| {});
     let env = env();
     let fa = frame(&env, 0.0);
     let a = Peer::start(peer_config(&host, "ana", "ball")).expect("a");
@@ -92,7 +92,7 @@ fn hostile_batches_are_rejected_without_affecting_anyone() {
 #[test]
 fn a_peer_that_stops_reading_does_not_stall_the_others() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(dir.path(), localhost(), |c| c.queue_frames = 8);
+    let host = start_host(dir.path(), localhost(), |c| c.queue_frames = 8);
     let env = env();
     let (fa, fb) = (frame(&env, 0.0), frame(&env, 180.0));
     let a = Peer::start(peer_config(&host, "ana", "ball")).expect("a");
@@ -121,7 +121,7 @@ fn a_peer_that_stops_reading_does_not_stall_the_others() {
 #[test]
 fn a_peer_that_crashes_does_not_disturb_the_others() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let host = start_host(dir.path(), localhost(), |_| {});
     let env = env();
     let (fa, fb) = (frame(&env, 0.0), frame(&env, 180.0));
     let a = Peer::start(peer_config(&host, "ana", "ball")).expect("a");
@@ -129,7 +129,11 @@ fn a_peer_that_crashes_does_not_disturb_the_others() {
     // The crashing client runs on its own runtime; dropping the runtime kills
     // its tasks mid-connection: no bye, no close frame.
     let crash_rt = rt();
-    let crashed_id = crash_rt.block_on(async { RawClient::join(&host, "crashy", "ball").await.peer_id });
+    let crashy = crash_rt.block_on(RawClient::join(&host, "crashy", "ball"));
+    let crashed_id = crashy.peer_id;
+    // Never dropped: dropping would close the connection politely. A crash
+    // leaves it open until the host's idle timeout.
+    std::mem::forget(crashy);
     assert!(wait(Duration::from_secs(10), || a.status().connected && b.status().connected));
     assert!(wait(Duration::from_secs(5), || a.status().roster.contains_key(&crashed_id)));
     drop(crash_rt);

@@ -56,7 +56,7 @@ fn inner() {
     let ifs = interfaces();
     assert_eq!(ifs, vec!["lo".to_string()], "refusing to run mDNS: this namespace has interfaces other than lo");
     let dir = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(dir.path(), localhost(), |_| {});
+    let host = start_host(dir.path(), localhost(), |_| {});
     let _ad = gleam_host::mdns::advertise(ROOM, &host.fingerprint, host.addr.port()).expect("advertise");
     let t0 = std::time::Instant::now();
     let found = MdnsDiscovery.discover(ROOM, Duration::from_secs(10)).expect("browse");

@@ -115,7 +115,7 @@ fn bad_recordings_are_refused_naming_file_and_field() {
 #[test]
 fn two_peer_processes_share_samples_through_a_host() {
     let t = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(&t.path().join("host"), localhost(), |_| {});
+    let host = start_host(&t.path().join("host"), localhost(), |_| {});
     let (ra, rb) = (t.path().join("ra"), t.path().join("rb"));
     record(&ra, "0", &[]);
     record(&rb, "180", &[]);
@@ -164,7 +164,7 @@ fn two_peer_processes_share_samples_through_a_host() {
 #[test]
 fn run_with_a_wrong_secret_says_so_and_keeps_composing_alone() {
     let t = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(&t.path().join("host"), localhost(), |_| {});
+    let host = start_host(&t.path().join("host"), localhost(), |_| {});
     let rec = t.path().join("r");
     record(&rec, "0", &[]);
     let o = bin()
@@ -184,7 +184,7 @@ fn run_with_a_wrong_secret_says_so_and_keeps_composing_alone() {
 #[test]
 fn run_without_loop_stops_at_the_end_of_the_recording() {
     let t = tempfile::tempdir().expect("tempdir");
-    let host = TestHost::start(&t.path().join("host"), localhost(), |_| {});
+    let host = start_host(&t.path().join("host"), localhost(), |_| {});
     let rec = t.path().join("r");
     record(&rec, "0", &[]);
     let start = std::time::Instant::now();

@@ -14,8 +14,38 @@ use std::path::{Path, PathBuf};
 #[derive(Parser, Debug)]
 #[command(name = "gleam-sim", about = "gleam's evaluation harness")]
 struct Cli {
+    /// Without a subcommand: `classroom` with its defaults on the embedded map.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+}
+
+/// Arguments of `classroom`.
+#[derive(clap::Args, Debug)]
+struct ClassroomArgs {
+    /// Environment map (.exr or .hdr); the embedded default (CC0) when absent.
+    #[arg(long)]
+    env: Option<PathBuf>,
+    /// Number of peers, each with its own viewpoint.
+    #[arg(long, default_value_t = 4)]
+    viewpoints: usize,
+    /// Policy of every peer: SV, MV1..MV5.
+    #[arg(long, default_value = "MV5")]
+    policy: String,
+    /// Composer of every peer.
+    #[arg(long, default_value = "fast")]
+    composer: String,
+    /// Seconds to run.
+    #[arg(long, default_value_t = 6.0)]
+    duration: f64,
+    /// A lamp switches off at 40 % of the run and on at 70 %; report adaptation.
+    #[arg(long)]
+    dynamic: bool,
+    /// Output directory: per-peer EXR and PNG, truth.png, report.md, report.json.
+    #[arg(long, default_value = "gleam-classroom")]
+    out: PathBuf,
+    /// Print the report as one JSON object on the last line.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Which maps and how many views a sweep covers.
@@ -34,6 +64,38 @@ struct Sweep {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// One host and N peers in this process over real QUIC on 127.0.0.1; each replays its own viewpoint.
+    Classroom(ClassroomArgs),
+    /// Error against run time: policies x viewpoints x composers x lighting on real maps (classroom runs).
+    Report {
+        /// Directory of equirectangular EXR maps.
+        #[arg(long, default_value = "../shared/data/envmaps")]
+        maps_dir: PathBuf,
+        /// Map names (file stems).
+        #[arg(long, value_delimiter = ',', default_value = "apartment,bridge,lab,warehouse")]
+        maps: Vec<String>,
+        /// Policy names to keep (default: SV, MV1..MV5 and three custom points).
+        #[arg(long, value_delimiter = ',')]
+        policies: Option<Vec<String>>,
+        /// Numbers of viewpoints.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+        viewpoints: Vec<usize>,
+        /// Composers.
+        #[arg(long, value_delimiter = ',', default_value = "fast,reference")]
+        composers: Vec<String>,
+        /// Lighting: static, dynamic or both.
+        #[arg(long, value_delimiter = ',', default_value = "static,dynamic")]
+        lighting: Vec<String>,
+        /// Seconds a static run.
+        #[arg(long, default_value_t = 2.0)]
+        static_s: f64,
+        /// Seconds a dynamic run (the lamp switches at 40 % and 70 %).
+        #[arg(long, default_value_t = 6.0)]
+        dynamic_s: f64,
+        /// Output directory.
+        #[arg(long, default_value = "docs/results")]
+        out: PathBuf,
+    },
     /// Relay latency (p50, p99) and host CPU and memory with N clients on loopback.
     RelayBench {
         /// Numbers of peers, one run each.
@@ -143,9 +205,114 @@ fn summary(rows: &[Row], views: &[usize]) -> String {
     s
 }
 
+fn classroom(a: ClassroomArgs) -> Result<()> {
+    use gleam_sim::classroom::{run, ClassroomConfig};
+    let (env, name) = match &a.env {
+        Some(p) => (gleam_peer::files::read_env_map(p)?.0, p.display().to_string()),
+        None => {
+            let (m, _) = gleam_peer::files::decode_env_exr(gleam_peer::DEFAULT_ENV_EXR, Path::new(gleam_peer::DEFAULT_ENV_NAME))?;
+            (m, gleam_peer::DEFAULT_ENV_NAME.to_string())
+        }
+    };
+    anyhow::ensure!(a.duration.is_finite(), "--duration must be a number of seconds");
+    let mut cfg = ClassroomConfig::new(env, &name);
+    cfg.viewpoints = a.viewpoints;
+    cfg.policy = Policy::preset(&a.policy)?;
+    cfg.composer = match a.composer.as_str() {
+        "fast" => ComposerKind::Fast,
+        "reference" => ComposerKind::Reference,
+        other => anyhow::bail!("--composer `{other}`: expected fast or reference"),
+    };
+    cfg.duration = std::time::Duration::from_secs_f64(a.duration.clamp(0.0, 1e6));
+    cfg.dynamic = a.dynamic;
+    cfg.progress = true;
+    cfg.out = Some(a.out.clone());
+    let r = run(&cfg)?;
+    println!(
+        "classroom: {} peers around the probe in {}, policy {}, {} composer, {:.1} s{}",
+        r.viewpoints,
+        r.env,
+        a.policy,
+        r.composer,
+        r.duration_s,
+        if r.dynamic { ", lamp off at 40 % and on at 70 %" } else { "" }
+    );
+    print!("{}", r.table());
+    println!(
+        "host: {} batches in, {} out, {} dropped (queue full), {} dropped (stale), {} rejected",
+        r.host.totals.batches_in,
+        r.host.totals.batches_out,
+        r.host.totals.dropped_full,
+        r.host.totals.dropped_stale,
+        r.host.totals.rejected
+    );
+    println!(
+        "mean log RMSE {:.4}, mean coverage {:.3}; maps, previews and report in {}",
+        r.mean_log_rmse(),
+        r.mean_coverage(),
+        a.out.display()
+    );
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    match cli.command {
+    let command = cli.command.unwrap_or(Command::Classroom(ClassroomArgs {
+        env: None,
+        viewpoints: 4,
+        policy: "MV5".into(),
+        composer: "fast".into(),
+        duration: 6.0,
+        dynamic: false,
+        out: PathBuf::from("gleam-classroom"),
+        json: false,
+    }));
+    match command {
+        Command::Classroom(a) => classroom(a)?,
+        Command::Report { maps_dir, maps, policies, viewpoints, composers, lighting, static_s, dynamic_s, out } => {
+            use gleam_sim::report::{aggregate, default_policies, run, write, ReportConfig};
+            let mut pol = default_policies();
+            if let Some(keep) = &policies {
+                for k in keep {
+                    anyhow::ensure!(
+                        pol.iter().any(|(n, _)| n == k),
+                        "--policies: unknown `{k}`; known: {:?}",
+                        pol.iter().map(|p| &p.0).collect::<Vec<_>>()
+                    );
+                }
+                pol.retain(|(n, _)| keep.contains(n));
+            }
+            let composers = composers
+                .iter()
+                .map(|c| match c.as_str() {
+                    "fast" => Ok(ComposerKind::Fast),
+                    "reference" => Ok(ComposerKind::Reference),
+                    o => Err(anyhow::anyhow!("--composers: `{o}` is not fast or reference")),
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let lighting = lighting
+                .iter()
+                .map(|l| match l.as_str() {
+                    "static" => Ok(false),
+                    "dynamic" => Ok(true),
+                    o => Err(anyhow::anyhow!("--lighting: `{o}` is not static or dynamic")),
+                })
+                .collect::<Result<Vec<_>>>()?;
+            for m in &maps {
+                let p = maps_dir.join(format!("{m}.exr"));
+                anyhow::ensure!(p.exists(), "map {} does not exist (--maps-dir, --maps)", p.display());
+            }
+            let cfg =
+                ReportConfig { maps_dir, maps, policies: pol, viewpoints, composers, lighting, static_s, dynamic_s, out: out.clone() };
+            let points = run(&cfg)?;
+            let agg = aggregate(&points);
+            let command = format!("gleam-sim {}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
+            write(&out, &points, &agg, &command)?;
+            println!("{} points; wrote error-vs-runtime.md, .json and .svg to {}", points.len(), out.display());
+        }
         Command::RelayBench { peers, rate, samples, seconds, json } => {
             let mut all = Vec::new();
             println!("| peers | batches/s each | samples/batch | frame bytes | sent | received | p50 ms | p99 ms | max ms | host CPU % | host RSS MiB | host peak MiB |");

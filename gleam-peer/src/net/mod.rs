@@ -151,6 +151,10 @@ pub struct PeerStatus {
     pub estimates: u64,
     /// The store's counters.
     pub store: StoreStats,
+    /// Frame bytes written to the host.
+    pub bytes_sent: u64,
+    /// Frame bytes read from the host.
+    pub bytes_received: u64,
 }
 
 /// Why a frame could not be submitted.
@@ -214,6 +218,9 @@ struct Shared {
     status: Mutex<PeerStatus>,
     /// Relay latencies (host clock now − capture time) of received batches, ms.
     latencies: Mutex<VecDeque<f32>>,
+    /// End-to-end latencies: capture at another peer to the end of the first
+    /// composition here that uses it, ms.
+    e2e: Mutex<VecDeque<f32>>,
     /// The device clock.
     clock: DeviceClock,
     /// Host minus device clock, ms.
@@ -284,6 +291,7 @@ impl Peer {
             latest: Mutex::new(None),
             status: Mutex::new(PeerStatus::default()),
             latencies: Mutex::new(VecDeque::new()),
+            e2e: Mutex::new(VecDeque::new()),
             clock: DeviceClock::new(config.device_clock_offset_ms),
             offset_ms: AtomicI64::new(0),
             peer_id: AtomicI64::new(-1),
@@ -354,7 +362,9 @@ impl Peer {
         Ok(SubmitReport { sampling, capture_ms: now, queued })
     }
 
-    /// The newest estimate, if any (an `Arc` clone: never waits on composition).
+    /// The newest estimate, if any (an `Arc` clone: never waits on
+    /// composition). When no sample is live any more, the last estimate stays;
+    /// its `at_host_ms` says when it was made.
     #[must_use]
     pub fn latest(&self) -> Option<Arc<PeerEstimate>> {
         lock(&self.shared.latest).clone()
@@ -374,6 +384,14 @@ impl Peer {
     #[must_use]
     pub fn latencies_ms(&self) -> Vec<f32> {
         lock(&self.shared.latencies).iter().copied().collect()
+    }
+
+    /// End-to-end latencies, ms: from a frame's capture at another peer to
+    /// the end of the first composition here that includes its samples (host
+    /// clock). Measured per source on the newest batch each composition adds.
+    #[must_use]
+    pub fn e2e_latencies_ms(&self) -> Vec<f32> {
+        lock(&self.shared.e2e).iter().copied().collect()
     }
 
     /// The host clock as this peer estimates it, ms.
@@ -423,17 +441,18 @@ fn compose_loop(shared: Arc<Shared>, policy: Policy, kind: ComposerKind) {
     let interval = Duration::from_millis(policy.update_interval_ms.max(1));
     let mut next = Instant::now();
     let mut number = 0;
+    // Newest capture time seen per remote source, to find first inclusions.
+    let mut newest: BTreeMap<SourceId, i64> = BTreeMap::new();
     while !shared.stop.load(Ordering::Relaxed) {
-        next += interval;
+        // Sleep in slices of at most 50 ms (so a stop is seen quickly) until
+        // the next tick; if composition fell behind, start again from now
+        // rather than trying to catch up.
         let now_i = Instant::now();
-        if next > now_i {
+        if now_i < next {
             std::thread::sleep((next - now_i).min(Duration::from_millis(50)));
-            if Instant::now() < next {
-                continue;
-            }
-        } else {
-            next = now_i; // fell behind: do not try to catch up
+            continue;
         }
+        next = if now_i - next > interval { now_i + interval } else { next + interval };
         let now = shared.host_now_ms();
         buf.clear();
         {
@@ -442,12 +461,32 @@ fn compose_loop(shared: Arc<Shared>, policy: Policy, kind: ComposerKind) {
             store.live_samples(now, &mut buf);
         }
         if buf.is_empty() {
-            *lock(&shared.latest) = None;
+            // Nothing live: keep the last estimate (its `at_host_ms` and
+            // freshness say how old it is) rather than leave the renderer
+            // with nothing.
             continue;
         }
         let t0 = Instant::now();
         match estimator.estimate(&buf, now, &mut clock) {
             Ok(estimate) => {
+                let done = shared.host_now_ms();
+                let mut fresh: BTreeMap<SourceId, i64> = BTreeMap::new();
+                for smp in buf.iter().filter(|s| s.source != SELF_SOURCE) {
+                    let e = fresh.entry(smp.source).or_insert(i64::MIN);
+                    *e = (*e).max(smp.timestamp_ms);
+                }
+                {
+                    let mut l = lock(&shared.e2e);
+                    for (src, t) in fresh {
+                        if newest.get(&src).is_none_or(|&old| t > old) {
+                            newest.insert(src, t);
+                            if l.len() == LATENCY_WINDOW {
+                                l.pop_front();
+                            }
+                            l.push_back((done - t) as f32);
+                        }
+                    }
+                }
                 number += 1;
                 let e = PeerEstimate { estimate, at_host_ms: now, number, compose_ms: t0.elapsed().as_secs_f64() * 1e3 };
                 *lock(&shared.latest) = Some(Arc::new(e));

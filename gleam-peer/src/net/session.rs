@@ -129,9 +129,10 @@ async fn read_frame(recv: &mut quinn::RecvStream) -> Result<Vec<u8>, String> {
     Ok(body)
 }
 
-async fn write(send: &mut quinn::SendStream, m: &Message) -> Result<(), String> {
+async fn write(send: &mut quinn::SendStream, m: &Message) -> Result<usize, String> {
     let f = encode_frame(PROTOCOL_VERSION, m).map_err(|e| e.to_string())?;
-    send.write_all(&f).await.map_err(|e| format!("write: {e}"))
+    send.write_all(&f).await.map_err(|e| format!("write: {e}"))?;
+    Ok(f.len())
 }
 
 async fn session(
@@ -303,11 +304,17 @@ async fn joined_session(
                     camera_from_probe: o.camera_from_probe,
                     samples: o.samples,
                 };
-                if let Err(e) = write(&mut send, &Message::SampleBatch(b)).await {
-                    reader.abort();
-                    return End::Retry(e);
+                match write(&mut send, &Message::SampleBatch(b)).await {
+                    Ok(n) => {
+                        let mut st = lock(&shared.status);
+                        st.batches_sent += 1;
+                        st.bytes_sent += n as u64;
+                    }
+                    Err(e) => {
+                        reader.abort();
+                        return End::Retry(e);
+                    }
                 }
-                lock(&shared.status).batches_sent += 1;
             }
             _ = tokio::time::sleep(next_ping) => {
                 let t0 = shared.clock.now_ms();
@@ -334,6 +341,7 @@ async fn read_loop(shared: Arc<Shared>, mut recv: quinn::RecvStream, clock: Arc<
             Ok(b) => b,
             Err(e) => return End::Retry(format!("connection lost: {e}")),
         };
+        lock(&shared.status).bytes_received += 4 + body.len() as u64;
         let m = match decode_body(&body, PROTOCOL_VERSION, Sender::Host) {
             Ok(m) => m,
             Err(e) => return End::Retry(format!("host sent a bad frame: {e}")),

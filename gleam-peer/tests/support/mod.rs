@@ -6,13 +6,12 @@
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::sphere::EquirectMap;
 use gleam_core::view::{RgbImage, ViewMeta};
-use gleam_host::server::{endpoint, Server, StatsHandle};
-use gleam_host::{state, HostClock};
+use gleam_host::embedded::EmbeddedHost;
 use gleam_peer::net::discovery::StaticDiscovery;
 use gleam_peer::net::trust::Trust;
 use gleam_peer::net::{Peer, PeerConfig};
 use gleam_peer::render::Viewpoint;
-use gleam_proto::auth::{fingerprint_hex, FingerprintPin};
+use gleam_proto::auth::FingerprintPin;
 use gleam_proto::relay::RelayConfig;
 use std::net::SocketAddr;
 use std::path::Path;
@@ -21,55 +20,12 @@ use std::time::{Duration, Instant};
 
 pub const ROOM: &str = "r101";
 
-/// A host running on its own runtime thread.
-pub struct TestHost {
-    pub addr: SocketAddr,
-    pub fingerprint: String,
-    pub secret: String,
-    pub stats: StatsHandle,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
+/// The embedded host, under the name the tests use.
+pub type TestHost = EmbeddedHost;
 
-impl TestHost {
-    /// Starts a host on `addr` (port 0 for any) with state in `dir`.
-    pub fn start(dir: &Path, addr: SocketAddr, tweak: impl FnOnce(&mut RelayConfig)) -> TestHost {
-        let st = state::load_or_create(dir, Some("tulip-orbit-42")).expect("state");
-        let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
-        let ep = rt.block_on(async { endpoint(addr, st.cert.clone(), st.key.clone_key()) }).expect("endpoint");
-        let addr = ep.local_addr().expect("addr");
-        let mut cfg = RelayConfig::new(ROOM, &st.secret);
-        tweak(&mut cfg);
-        let server = Server::new(ep, cfg, HostClock::new(), Duration::from_secs(60));
-        let stats = server.stats_handle();
-        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let thread = std::thread::spawn(move || {
-            rt.block_on(server.run(async {
-                let _ = rx.await;
-            }))
-        });
-        TestHost { addr, fingerprint: fingerprint_hex(&st.fingerprint), secret: st.secret, stats, stop: Some(tx), thread: Some(thread) }
-    }
-
-    /// Stops it and waits (bounded by the server's own 5 s of grace).
-    pub fn stop(mut self) {
-        self.stop_now();
-    }
-
-    fn stop_now(&mut self) {
-        if let Some(tx) = self.stop.take() {
-            let _ = tx.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for TestHost {
-    fn drop(&mut self) {
-        self.stop_now();
-    }
+/// Starts a host for [`ROOM`] with a fixed secret.
+pub fn start_host(dir: &Path, addr: SocketAddr, tweak: impl FnOnce(&mut RelayConfig)) -> TestHost {
+    EmbeddedHost::start(dir, addr, ROOM, Some("tulip-orbit-42"), tweak).expect("host starts")
 }
 
 /// A peer of `host`'s room with a pinned fingerprint.
