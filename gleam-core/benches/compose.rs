@@ -63,6 +63,42 @@ fn bench(c: &mut Criterion) {
         }
     }
     group.finish();
+
+    // The SH stage of an estimate at the SV resolution (128 px faces): the
+    // projection it always did, beside the conditioning report added by the
+    // numerics suite (observed Gram matrix on 16x16 texels a face + Jacobi).
+    let policy = Policy::preset("SV").expect("preset");
+    let samples = samples_for(&policy, &env);
+    let mut composer = ComposerKind::Fast.build();
+    let comp = composer.compose(&samples, &policy.compose_params(), &mut NoClock).expect("compose");
+    let geo = gleam_core::cubemap::CubeGeometry::new(policy.face_res);
+    let mut sh = c.benchmark_group("sh-stage");
+    sh.sample_size(20);
+    sh.bench_function("sh-projection (baseline)", |b| {
+        b.iter(|| black_box(gleam_core::sh::Sh9::project(&gleam_core::sphere::CubeView { map: &comp.cubemap, geometry: &geo })))
+    });
+    sh.bench_function("sh-conditioning", |b| {
+        b.iter(|| {
+            let res = geo.res;
+            let stride = res.div_ceil(16);
+            let mut total = 0.0;
+            let mut obs = Vec::new();
+            for face in 0..6 {
+                for j in (0..res).step_by(stride) {
+                    for i in (0..res).step_by(stride) {
+                        let k = face * res * res + j * res + i;
+                        let w = f64::from(geo.solid_angle_of(k));
+                        total += w;
+                        if comp.reached[k] {
+                            obs.push((geo.dirs[k], w));
+                        }
+                    }
+                }
+            }
+            black_box(gleam_core::sh::symmetric_eigenvalues(gleam_core::sh::observed_gram(obs.into_iter(), total)))
+        })
+    });
+    sh.finish();
 }
 
 criterion_group!(benches, bench);

@@ -26,6 +26,16 @@ pub struct Quality {
     pub per_source: BTreeMap<SourceId, usize>,
     /// Time of each stage.
     pub times: StageTimes,
+    /// Conditioning of the SH over what the samples reached: the ratio of
+    /// the largest to the smallest eigenvalue of the observed Gram matrix
+    /// ([`crate::sh::observed_gram`]); 1 for full coverage, `None` when some
+    /// SH mode is not observed at all (smallest eigenvalue below 1e-6). The
+    /// SH are projected from the filled map, so they stay bounded either way;
+    /// this says how much of them the filling supplied.
+    pub sh_condition: Option<f32>,
+    /// The smallest eigenvalue of the observed Gram matrix: the fraction of
+    /// its full-sphere energy that the least-observed SH mode has.
+    pub sh_min_eigenvalue: f32,
 }
 
 /// One estimate of the lighting.
@@ -70,6 +80,33 @@ impl Estimator {
         &self.policy
     }
 
+    /// Eigenvalues of the observed SH Gram matrix on a grid of at most 16x16
+    /// texels a face (every `res / 16`-th texel, weighted by its solid angle):
+    /// (condition number or `None`, smallest eigenvalue).
+    fn sh_conditioning(&self, reached: &[bool]) -> (Option<f32>, f32) {
+        let g = &self.geometry;
+        let res = g.res;
+        let stride = res.div_ceil(16).max(1);
+        let mut total = 0.0f64;
+        let mut observed = Vec::new();
+        for face in 0..6 {
+            for j in (0..res).step_by(stride) {
+                for i in (0..res).step_by(stride) {
+                    let k = face * res * res + j * res + i;
+                    let w = f64::from(g.solid_angle_of(k));
+                    total += w;
+                    if reached.get(k).copied().unwrap_or(false) {
+                        observed.push((g.dirs[k], w));
+                    }
+                }
+            }
+        }
+        let e = crate::sh::symmetric_eigenvalues(crate::sh::observed_gram(observed.into_iter(), total));
+        let (lo, hi) = (e[0].max(0.0), e[8]);
+        let cond = if lo > 1e-6 { Some((hi / lo) as f32) } else { None };
+        (cond, lo as f32)
+    }
+
     /// Estimates from `samples` at `now_ms`.
     pub fn estimate(&mut self, samples: &[Sample], now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
         let composition = self.composer.compose(samples, &self.policy.compose_params(), clock)?;
@@ -85,6 +122,7 @@ impl Estimator {
             *per_source.entry(s.source).or_insert(0) += 1;
             oldest = oldest.min(s.timestamp_ms);
         }
+        let (sh_condition, sh_min_eigenvalue) = self.sh_conditioning(&composition.reached);
         let mut times = composition.times;
         times.sh_ms = sh_ms;
         times.light_ms = light_ms;
@@ -94,6 +132,8 @@ impl Estimator {
             samples_used: samples.len(),
             per_source,
             times,
+            sh_condition,
+            sh_min_eigenvalue,
         };
         Ok(Estimate { composition, sh, light, quality })
     }

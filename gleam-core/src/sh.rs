@@ -94,3 +94,74 @@ impl Sh9 {
         (0..9).fold(Vec3::ZERO, |a, k| a + self.coeffs[k] * y[k])
     }
 }
+
+/// The Gram matrix of the SH basis over the observed part of the sphere,
+/// G_ij = ∫_R Y_i Y_j dω, from `(direction, solid angle)` pairs of the observed
+/// region R, scaled by `4π / total` where `total` is the solid angle of the
+/// whole sampling grid (so that full coverage gives the identity: the basis
+/// is orthonormal). Its eigenvalues say how well each SH mode is observed:
+/// an eigenvalue near 0 is a mode the samples do not constrain, which the
+/// estimate then takes from the hole filling instead.
+#[must_use]
+#[allow(clippy::needless_range_loop)] // index loops mirror the matrix formula
+pub fn observed_gram(observed: impl Iterator<Item = (Vec3, f64)>, total: f64) -> [[f64; 9]; 9] {
+    let mut g = [[0.0f64; 9]; 9];
+    for (d, w) in observed {
+        let y = basis(d);
+        for i in 0..9 {
+            let wi = w * f64::from(y[i]);
+            for j in i..9 {
+                g[i][j] += wi * f64::from(y[j]);
+            }
+        }
+    }
+    let scale = if total > 0.0 { 4.0 * std::f64::consts::PI / total } else { 0.0 };
+    for i in 0..9 {
+        for j in i..9 {
+            g[i][j] *= scale;
+            g[j][i] = g[i][j];
+        }
+    }
+    g
+}
+
+/// Eigenvalues of a symmetric 9x9 matrix, ascending, by cyclic Jacobi
+/// rotations: each rotation zeroes `a_pq` with `θ = ½ atan2(2 a_pq, a_qq − a_pp)`;
+/// stops when the off-diagonal sum of squares is below 1e-24 of the total or
+/// after 64 sweeps. The matrix must be finite.
+#[must_use]
+#[allow(clippy::needless_range_loop)] // index loops mirror the rotation formulas
+pub fn symmetric_eigenvalues(mut a: [[f64; 9]; 9]) -> [f64; 9] {
+    let norm: f64 = a.iter().flatten().map(|v| v * v).sum();
+    for _ in 0..64 {
+        let off: f64 = (0..9).flat_map(|i| (0..9).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i][j] * a[i][j]).sum();
+        if off <= 1e-24 * norm.max(1e-300) {
+            break;
+        }
+        for p in 0..9 {
+            for q in p + 1..9 {
+                if a[p][q].abs() < 1e-300 {
+                    continue;
+                }
+                let theta = 0.5 * (2.0 * a[p][q]).atan2(a[q][q] - a[p][p]);
+                let (s, c) = theta.sin_cos();
+                for k in 0..9 {
+                    let (akp, akq) = (a[k][p], a[k][q]);
+                    a[k][p] = c * akp - s * akq;
+                    a[k][q] = s * akp + c * akq;
+                }
+                for k in 0..9 {
+                    let (apk, aqk) = (a[p][k], a[q][k]);
+                    a[p][k] = c * apk - s * aqk;
+                    a[q][k] = s * apk + c * aqk;
+                }
+            }
+        }
+    }
+    let mut e = [0.0; 9];
+    for (i, v) in e.iter_mut().enumerate() {
+        *v = a[i][i];
+    }
+    e.sort_by(f64::total_cmp);
+    e
+}

@@ -8,7 +8,9 @@
 //! 2. Each reached texel is `sum w u / sum w`.
 //! 3. Each texel no sample reached takes the radiance of the nearest sample
 //!    (largest `dot(texel direction, sample direction)`), found by a search
-//!    over all samples: `O(texels x samples)`.
+//!    over all samples: `O(texels x samples)`. Samples equally near (the same
+//!    direction seen many times) are averaged with the splat's weights
+//!    `r_i s_i`, so a fill never depends on which of them came first.
 
 use super::{check, coverage, for_window, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, EXACT_HIT};
 use crate::clock::{Clock, Lap, StageTimes};
@@ -78,15 +80,19 @@ impl Composer for ReferenceComposer {
             }
             let d = geo.dirs[k];
             let mut best = f32::NEG_INFINITY;
-            let mut value = Vec3::ZERO;
+            let mut sum = glam::DVec4::ZERO;
             for s in &valid {
                 let c = d.dot(s.dir);
-                if c > best {
-                    best = c;
-                    value = s.radiance;
+                if c >= best {
+                    if c > best {
+                        best = c;
+                        sum = glam::DVec4::ZERO;
+                    }
+                    let w = f64::from(s.reliability * sharpness_weight(s, res, params));
+                    sum += s.radiance.as_dvec3().extend(1.0) * w;
                 }
             }
-            texels[k] = value;
+            texels[k] = if sum.w > 0.0 { (sum.truncate() / sum.w).as_vec3() } else { Vec3::ZERO };
         }
         let fill_ms = lap.lap_ms();
         let coverage = coverage(&reached, res, &geo.solid_angle);
