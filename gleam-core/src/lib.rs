@@ -13,12 +13,14 @@
 //! * [`view`]: a view's image and metadata (parsing and validation).
 //! * [`reliability`]: reliability models (the paper's and ours).
 //! * [`sampling`]: pixels on the probe to radiance samples.
+//! * [`scene`]: scene-driven plans: compute only what the scene can show.
 //! * [`store`]: the sample store (age, capacity, per source).
 //! * [`compose`]: the reference and fast composers.
 //! * [`sh`]: spherical harmonics and irradiance.
 //! * [`light`]: the dominant light.
 //! * [`estimate`]: compose + SH + light + quality factors.
 //! * [`policy`]: Table 1 presets and custom policies.
+//! * [`prefilter`]: GGX-prefiltered specular levels (split sum).
 //! * [`metrics`]: ground-truth error.
 //! * [`baseline`]: the plain unwrap.
 //! * [`capture`]: synthetic capture of a mirror ball.
@@ -35,9 +37,11 @@ pub mod geom;
 pub mod light;
 pub mod metrics;
 pub mod policy;
+pub mod prefilter;
 pub mod reliability;
 pub mod rng;
 pub mod sampling;
+pub mod scene;
 pub mod sh;
 pub mod sphere;
 pub mod store;

@@ -513,8 +513,9 @@ fn tempdir() -> Result<PathBuf> {
     Ok(d)
 }
 
+/// Unique within the process (runs may go in parallel, as tests do).
 fn rand_suffix() -> u64 {
     use std::sync::atomic::{AtomicU64, Ordering};
     static N: AtomicU64 = AtomicU64::new(0);
-    N.fetch_add(1, Ordering::Relaxed) ^ (Instant::now().elapsed().as_nanos() as u64)
+    N.fetch_add(1, Ordering::Relaxed)
 }

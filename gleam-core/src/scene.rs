@@ -1,0 +1,468 @@
+//! Scene-driven estimation: compute only what the virtual scene can show.
+//!
+//! Matte objects hide the resolution of the lighting, mirror-like ones
+//! reveal it, and dynamic rooms need freshness more than detail (the
+//! paper's section 4). A [`Scene`] says what the AR scene holds; [`Plan::for_scene`]
+//! derives the outputs, the policy and what is left out, with a reason for
+//! each omission; [`Planner`] runs the plan and skips the rest.
+//!
+//! Rules (the thresholds are this module's constants):
+//! * A material with roughness ≥ [`MATTE_ROUGHNESS`] is matte: its specular
+//!   lobe is as wide as the order-2 SH resolve, so SH irradiance is enough.
+//!   A scene of only matte materials gets **SH only**, fitted from the
+//!   samples directly ([`fit_sh_from_samples`]): no cubemap is composed.
+//! * Otherwise the cubemap's face resolution is what the smoothest material
+//!   can show ([`crate::prefilter::face_res_for_roughness`]; 128 for a mirror).
+//! * Prefiltered GGX levels are made only for roughness values inside the
+//!   scene's glossy ranges (between [`MIRROR_ROUGHNESS`] and the matte
+//!   threshold), every 0.1; a mirror reads the cubemap itself.
+//! * SH are computed when some material has a diffuse part (metalness < 1)
+//!   or is matte; the dominant light only when the scene asks for it.
+//! * Dynamic rooms get the paper's fresh policy (200 ms age, 33 ms updates);
+//!   static rooms a long memory (1500 ms, 100 ms updates). The budget per
+//!   list follows the finest output: 500 samples for SH only, 2000 for
+//!   glossy, 4000 for a mirror seen by one device (2000 with more).
+
+use crate::clock::{Clock, Lap};
+use crate::compose::{ComposeError, Composer, ComposerKind};
+use crate::cubemap::{CubeGeometry, Cubemap};
+use crate::light::{dominant_light, DominantLight};
+use crate::policy::Policy;
+use crate::prefilter::{face_res_for_roughness, mip_chain, prefilter_level};
+use crate::sampling::Sample;
+use crate::sh::{basis, Sh9};
+use crate::sphere::CubeView;
+use crate::store::sample_is_valid;
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// Roughness from which a material counts as matte.
+pub const MATTE_ROUGHNESS: f32 = 0.6;
+/// Roughness below which a material is a mirror (reads the cubemap directly).
+pub const MIRROR_ROUGHNESS: f32 = 0.05;
+/// Importance samples a texel of a prefiltered level.
+pub const PREFILTER_SAMPLES: u32 = 256;
+
+/// A roughness or metalness: one value or a `[min, max]` range.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Range {
+    /// One value.
+    Value(f32),
+    /// From, to.
+    Span([f32; 2]),
+}
+
+impl Range {
+    /// (min, max).
+    #[must_use]
+    pub fn bounds(self) -> (f32, f32) {
+        match self {
+            Range::Value(v) => (v, v),
+            Range::Span([a, b]) => (a.min(b), a.max(b)),
+        }
+    }
+}
+
+/// A material of the virtual scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// For messages.
+    pub name: String,
+    /// Perceptual roughness, 0 (mirror) to 1.
+    pub roughness: Range,
+    /// 0 (dielectric) to 1 (metal).
+    #[serde(default = "zero")]
+    pub metalness: Range,
+}
+
+fn zero() -> Range {
+    Range::Value(0.0)
+}
+
+/// Whether the room's lighting changes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Lighting {
+    /// Lights stay as they are.
+    Static,
+    /// People move, lights switch.
+    Dynamic,
+}
+
+/// The scene file (JSON), also the library type.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// The materials in the virtual scene (at least one).
+    pub materials: Vec<Material>,
+    /// Static or dynamic lighting.
+    pub lighting: Lighting,
+    /// Devices expected in the room.
+    #[serde(default = "one")]
+    pub devices: usize,
+    /// Whether the renderer wants a dominant light (for shadows).
+    #[serde(default)]
+    pub dominant_light: bool,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// Why a scene is invalid.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SceneError {
+    /// Not JSON of the scene format.
+    #[error("scene: {0}")]
+    Json(String),
+    /// A field out of its range.
+    #[error("scene: {field}: {detail}")]
+    Field {
+        /// The field, e.g. `materials[1].roughness`.
+        field: String,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+impl Scene {
+    /// Parses and checks a scene file's text.
+    pub fn from_json(text: &str) -> Result<Scene, SceneError> {
+        let s: Scene = serde_json::from_str(text).map_err(|e| SceneError::Json(e.to_string()))?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Checks every range.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let bad = |field: String, detail: &str| Err(SceneError::Field { field, detail: detail.into() });
+        if self.materials.is_empty() {
+            return bad("materials".into(), "at least one material");
+        }
+        for (i, m) in self.materials.iter().enumerate() {
+            for (name, r) in [("roughness", m.roughness), ("metalness", m.metalness)] {
+                let (a, b) = r.bounds();
+                if !(a.is_finite() && b.is_finite() && (0.0..=1.0).contains(&a) && (0.0..=1.0).contains(&b)) {
+                    return bad(format!("materials[{i}].{name}"), "must be within 0 to 1");
+                }
+            }
+        }
+        if !(1..=256).contains(&self.devices) {
+            return bad("devices".into(), "must be 1 to 256");
+        }
+        Ok(())
+    }
+}
+
+/// What to compute.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Outputs {
+    /// Spherical harmonics of irradiance.
+    pub sh: bool,
+    /// A cubemap at this face resolution (`None`: not composed).
+    pub cubemap_res: Option<usize>,
+    /// GGX-prefiltered levels: (roughness, face resolution).
+    pub prefiltered: Vec<(f32, usize)>,
+    /// A dominant light.
+    pub dominant_light: bool,
+}
+
+/// A plan for a scene: the outputs, the policy, and what was left out.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Plan {
+    /// What to compute.
+    pub outputs: Outputs,
+    /// Sampling, age, resolution, update interval.
+    pub policy: Policy,
+    /// Each omission with its reason, for people.
+    pub omitted: Vec<String>,
+}
+
+impl Plan {
+    /// The plan for `scene` (which must be valid).
+    #[must_use]
+    pub fn for_scene(scene: &Scene) -> Plan {
+        let smooth = scene.materials.iter().map(|m| m.roughness.bounds().0).fold(1.0f32, f32::min);
+        let all_matte = smooth >= MATTE_ROUGHNESS;
+        let diffuse = scene.materials.iter().any(|m| m.metalness.bounds().0 < 1.0 || m.roughness.bounds().1 >= MATTE_ROUGHNESS);
+        let mut omitted = Vec::new();
+        let cubemap_res = if all_matte {
+            omitted.push(format!(
+                "cubemap: every material is matte (roughness from {smooth:.2}, at least {MATTE_ROUGHNESS}); SH irradiance is fitted from the samples directly"
+            ));
+            None
+        } else {
+            let res = face_res_for_roughness(smooth, crate::compose::MAX_FACE_RES.min(128));
+            if res < 128 {
+                omitted.push(format!("face resolution above {res}: the smoothest material (roughness {smooth:.2}) cannot show it"));
+            }
+            Some(res)
+        };
+        let mut levels: Vec<f32> = Vec::new();
+        if let Some(res) = cubemap_res {
+            for m in &scene.materials {
+                let (a, b) = m.roughness.bounds();
+                let (lo, hi) = (a.max(MIRROR_ROUGHNESS), b.min(MATTE_ROUGHNESS));
+                if lo > hi {
+                    continue;
+                }
+                let mut r = (lo * 10.0).ceil() / 10.0;
+                if r > hi {
+                    r = (lo + hi) * 0.5;
+                }
+                let mut added = false;
+                while r <= hi + 1e-6 {
+                    levels.push((r * 100.0).round() / 100.0);
+                    added = true;
+                    r += 0.1;
+                }
+                if !added {
+                    levels.push(((lo + hi) * 50.0).round() / 100.0);
+                }
+            }
+            levels.sort_by(f32::total_cmp);
+            levels.dedup();
+            if levels.is_empty() {
+                omitted.push("prefiltered levels: no glossy material (only mirrors and matte ones)".into());
+            } else {
+                omitted.push(format!("prefiltered levels outside the scene's roughness ({levels:?})"));
+            }
+            let _ = res;
+        } else {
+            omitted.push("prefiltered levels: no cubemap to prefilter".into());
+        }
+        // A prefiltered level is smooth at the scale of its lobe: half the
+        // resolution its roughness needs for the source is enough for it.
+        let prefiltered = levels
+            .iter()
+            .map(|&r| (r, (face_res_for_roughness(r, cubemap_res.unwrap_or(8)) / 2).clamp(8, cubemap_res.unwrap_or(8).max(8))))
+            .collect();
+        if !diffuse {
+            omitted.push("spherical harmonics: every material is a smooth metal (no diffuse part)".into());
+        }
+        if !scene.dominant_light {
+            omitted.push("dominant light: the scene does not ask for one".into());
+        }
+        let dynamic = scene.lighting == Lighting::Dynamic;
+        let samples = if all_matte {
+            500
+        } else if smooth < MIRROR_ROUGHNESS {
+            if scene.devices == 1 {
+                4000
+            } else {
+                2000
+            }
+        } else {
+            2000
+        };
+        let mut policy = Policy::custom(samples, if dynamic { 200 } else { 1500 }, cubemap_res.unwrap_or(8));
+        policy.update_interval_ms = if dynamic { 33 } else { 100 };
+        Plan {
+            outputs: Outputs { sh: diffuse || all_matte, cubemap_res, prefiltered, dominant_light: scene.dominant_light },
+            policy,
+            omitted,
+        }
+    }
+}
+
+/// Regularised least-squares SH from the samples directly, without a cubemap:
+///
+/// `argmin_c Σ_i w_i |L_i − Σ_k c_k Y_k(d_i)|² + λ Σ_k |c_k|²`, with
+/// `w_i = r_i Ω_i` (reliability × footprint), normalised so that
+/// `Σ w_i = 4π`, and `λ = 0.05`. Normal equations `(A + λI) c = b`,
+/// `A = Σ w Y Yᵀ`, solved by Cholesky in f64. With full, even coverage `A ≈ I`
+/// and this is the projection; where the sphere is not covered, the
+/// regularisation keeps the unobserved modes small instead of letting them
+/// swing. `None` when no sample is valid.
+#[must_use]
+#[allow(clippy::needless_range_loop)] // index loops mirror the normal equations and Cholesky
+pub fn fit_sh_from_samples(samples: &[Sample]) -> Option<Sh9> {
+    let mut a = [[0.0f64; 9]; 9];
+    let mut b = [[0.0f64; 3]; 9];
+    let mut wsum = 0.0;
+    for s in samples.iter().filter(|s| sample_is_valid(s)) {
+        let w = f64::from(s.reliability) * f64::from(s.footprint_sr);
+        let y = basis(s.dir);
+        wsum += w;
+        for i in 0..9 {
+            let wy = w * f64::from(y[i]);
+            for (j, aij) in a[i].iter_mut().enumerate().skip(i) {
+                *aij += wy * f64::from(y[j]);
+            }
+            b[i][0] += wy * f64::from(s.radiance.x);
+            b[i][1] += wy * f64::from(s.radiance.y);
+            b[i][2] += wy * f64::from(s.radiance.z);
+        }
+    }
+    if wsum <= 0.0 {
+        return None;
+    }
+    let scale = 4.0 * std::f64::consts::PI / wsum;
+    let lambda = 0.05;
+    for i in 0..9 {
+        for j in i..9 {
+            a[i][j] *= scale;
+            a[j][i] = a[i][j];
+        }
+        a[i][i] += lambda;
+        for c in 0..3 {
+            b[i][c] *= scale;
+        }
+    }
+    // Cholesky: A = L Lᵀ (A is symmetric positive definite: Gram + λI).
+    let mut l = [[0.0f64; 9]; 9];
+    for i in 0..9 {
+        for j in 0..=i {
+            let mut sum = a[i][j];
+            for k in 0..j {
+                sum -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if sum <= 0.0 {
+                    return None;
+                }
+                l[i][i] = sum.sqrt();
+            } else {
+                l[i][j] = sum / l[j][j];
+            }
+        }
+    }
+    let mut coeffs = [Vec3::ZERO; 9];
+    for c in 0..3 {
+        let mut y = [0.0f64; 9];
+        for i in 0..9 {
+            let mut sum = b[i][c];
+            for k in 0..i {
+                sum -= l[i][k] * y[k];
+            }
+            y[i] = sum / l[i][i];
+        }
+        let mut x = [0.0f64; 9];
+        for i in (0..9).rev() {
+            let mut sum = y[i];
+            for k in i + 1..9 {
+                sum -= l[k][i] * x[k];
+            }
+            x[i] = sum / l[i][i];
+        }
+        for i in 0..9 {
+            coeffs[i][c] = x[i] as f32;
+        }
+    }
+    Some(Sh9 { coeffs })
+}
+
+/// The dominant light from SH alone (no cubemap): the direction of the
+/// linear band, `(L11, L1-1, L10)` weighted by luminance; its colour and
+/// intensity from the band's magnitude. An approximation for scenes that
+/// need a shadow direction but no map.
+#[must_use]
+pub fn light_from_sh(sh: &Sh9) -> Option<DominantLight> {
+    let lum = |c: Vec3| 0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z;
+    let d = Vec3::new(lum(sh.coeffs[3]), lum(sh.coeffs[1]), lum(sh.coeffs[2]));
+    let dir = d.try_normalize()?;
+    let colour_raw = sh.coeffs[3] * dir.x + sh.coeffs[1] * dir.y + sh.coeffs[2] * dir.z;
+    let l = lum(colour_raw);
+    if l.is_nan() || l <= 0.0 {
+        return None;
+    }
+    let mean = lum(sh.coeffs[0]).max(1e-12);
+    Some(DominantLight { direction: dir, colour: colour_raw / l, intensity: l, contrast: (d.length() / mean).max(1.0) })
+}
+
+/// What a plan produced.
+#[derive(Debug, Clone)]
+pub struct PlanEstimate {
+    /// The cubemap, when the plan composes one.
+    pub cubemap: Option<Cubemap>,
+    /// SH, when planned.
+    pub sh: Option<Sh9>,
+    /// Prefiltered levels: (roughness, map).
+    pub prefiltered: Vec<(f32, Cubemap)>,
+    /// The dominant light, when planned.
+    pub light: Option<DominantLight>,
+    /// Coverage of the composed map (`None` without one).
+    pub coverage: Option<f32>,
+    /// Milliseconds per stage: compose, SH, prefilter, light.
+    pub times_ms: [f64; 4],
+}
+
+/// Runs plans; reuses its buffers.
+pub struct Planner {
+    /// The plan.
+    plan: Plan,
+    /// The composer (unused for SH-only plans).
+    composer: Box<dyn Composer + Send>,
+    /// Texel tables of the plan's resolution.
+    geometry: Option<CubeGeometry>,
+}
+
+impl std::fmt::Debug for Planner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Planner").field("plan", &self.plan).finish_non_exhaustive()
+    }
+}
+
+impl Planner {
+    /// A planner for `plan` with `kind` of composer.
+    #[must_use]
+    pub fn new(plan: Plan, kind: ComposerKind) -> Planner {
+        let geometry = plan.outputs.cubemap_res.map(CubeGeometry::new);
+        Planner { plan, composer: kind.build(), geometry }
+    }
+
+    /// The plan.
+    #[must_use]
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// Computes exactly the plan's outputs from `samples`.
+    pub fn estimate(&mut self, samples: &[Sample], clock: &mut dyn Clock) -> Result<PlanEstimate, ComposeError> {
+        let mut lap = Lap::start(clock);
+        let o = &self.plan.outputs;
+        let mut times = [0.0; 4];
+        let (cubemap, coverage) = match (o.cubemap_res, &self.geometry) {
+            (Some(_), Some(_)) => {
+                let c = self.composer.compose(samples, &self.plan.policy.compose_params(), &mut crate::clock::NoClock)?;
+                (Some(c.cubemap), Some(c.coverage))
+            }
+            _ => {
+                if !samples.iter().any(sample_is_valid) {
+                    return Err(ComposeError::NoSamples);
+                }
+                (None, None)
+            }
+        };
+        times[0] = lap.lap_ms();
+        let sh = if o.sh {
+            match (&cubemap, &self.geometry) {
+                (Some(m), Some(g)) => Some(Sh9::project(&CubeView { map: m, geometry: g })),
+                _ => fit_sh_from_samples(samples),
+            }
+        } else {
+            None
+        };
+        times[1] = lap.lap_ms();
+        let mut prefiltered = Vec::new();
+        if let (Some(m), false) = (&cubemap, o.prefiltered.is_empty()) {
+            let chain = mip_chain(m);
+            for &(r, res) in &o.prefiltered {
+                prefiltered.push((r, prefilter_level(&chain, r, res, PREFILTER_SAMPLES)));
+            }
+        }
+        times[2] = lap.lap_ms();
+        let light = if o.dominant_light {
+            match (&cubemap, &self.geometry) {
+                (Some(m), Some(g)) => dominant_light(&CubeView { map: m, geometry: g }),
+                _ => sh.as_ref().and_then(light_from_sh),
+            }
+        } else {
+            None
+        };
+        times[3] = lap.lap_ms();
+        Ok(PlanEstimate { cubemap, sh, prefiltered, light, coverage, times_ms: times })
+    }
+}

@@ -1,0 +1,137 @@
+//! Scene-driven plans, the SH fit from samples, and GGX prefiltering
+//! against a brute-force integral.
+
+mod common;
+
+use common::sample;
+use gleam_core::clock::NoClock;
+use gleam_core::compose::ComposerKind;
+use gleam_core::cubemap::{CubeGeometry, Cubemap};
+use gleam_core::geom::fibonacci_sphere;
+use gleam_core::glam::Vec3;
+use gleam_core::prefilter::{brute_force_prefilter, face_res_for_roughness, mip_chain, prefilter_level};
+use gleam_core::scene::{fit_sh_from_samples, Plan, Planner, Scene};
+use gleam_core::sh::Sh9;
+use gleam_core::sphere::CubeView;
+
+fn scene(json: &str) -> Scene {
+    Scene::from_json(json).expect("valid scene")
+}
+
+#[test]
+fn an_all_matte_scene_plans_sh_only() {
+    let s = scene(
+        r#"{"materials": [{"name": "plaster", "roughness": 0.9}, {"name": "wood", "roughness": [0.6, 0.8]}], "lighting": "dynamic", "devices": 3}"#,
+    );
+    let p = Plan::for_scene(&s);
+    assert!(p.outputs.sh);
+    assert_eq!(p.outputs.cubemap_res, None);
+    assert!(p.outputs.prefiltered.is_empty());
+    assert!(!p.outputs.dominant_light);
+    assert_eq!((p.policy.max_age_ms, p.policy.update_interval_ms, p.policy.samples_per_list), (200, 33, 500));
+    assert!(p.omitted.iter().any(|o| o.starts_with("cubemap")), "{:?}", p.omitted);
+    assert!(p.omitted.iter().any(|o| o.starts_with("dominant light")));
+}
+
+#[test]
+fn a_mixed_scene_plans_the_resolution_and_levels_it_needs() {
+    let s = scene(
+        r#"{"materials": [{"name": "plaster", "roughness": 0.9}, {"name": "brushed steel", "roughness": [0.3, 0.5], "metalness": 1}], "lighting": "static", "dominant_light": true}"#,
+    );
+    let p = Plan::for_scene(&s);
+    assert_eq!(p.outputs.cubemap_res, Some(face_res_for_roughness(0.3, 128)));
+    assert!(p.outputs.cubemap_res.is_some_and(|r| r < 128), "no resolution beyond what roughness 0.3 shows");
+    let levels: Vec<f32> = p.outputs.prefiltered.iter().map(|l| l.0).collect();
+    assert_eq!(levels, vec![0.3, 0.4, 0.5], "levels only inside the scene's glossy range");
+    assert!(p.outputs.sh && p.outputs.dominant_light);
+    assert_eq!((p.policy.max_age_ms, p.policy.update_interval_ms), (1500, 100));
+}
+
+#[test]
+fn a_mirror_scene_plans_full_resolution_and_no_sh_for_pure_metal() {
+    let s = scene(r#"{"materials": [{"name": "chrome", "roughness": 0.0, "metalness": 1.0}], "lighting": "static"}"#);
+    let p = Plan::for_scene(&s);
+    assert_eq!(p.outputs.cubemap_res, Some(128));
+    assert!(p.outputs.prefiltered.is_empty());
+    assert!(!p.outputs.sh, "a smooth metal has no diffuse part");
+    assert_eq!(p.policy.samples_per_list, 4000);
+}
+
+#[test]
+fn bad_scene_files_name_the_field() {
+    for (text, want) in [
+        (r#"{"materials": [], "lighting": "static"}"#, "materials"),
+        (r#"{"materials": [{"name": "x", "roughness": 1.5}], "lighting": "static"}"#, "materials[0].roughness"),
+        (r#"{"materials": [{"name": "x", "roughness": 0.5, "metalness": [0, 2]}], "lighting": "static"}"#, "materials[0].metalness"),
+        (r#"{"materials": [{"name": "x", "roughness": 0.5}], "lighting": "sometimes"}"#, "unknown variant"),
+        (r#"{"materials": [{"name": "x", "roughness": 0.5}], "lighting": "static", "devices": 0}"#, "devices"),
+        (r#"{"materials": [{"name": "x", "roughness": 0.5}], "lighting": "static", "colour": 1}"#, "unknown field"),
+    ] {
+        let e = Scene::from_json(text).expect_err("refused");
+        assert!(e.to_string().contains(want), "expected `{want}` in `{e}`");
+    }
+}
+
+#[test]
+fn sh_fit_from_evenly_spread_samples_matches_the_projection() {
+    // Radiance with only bands 0 to 2: the fit recovers it (up to the small ridge).
+    let f = |d: Vec3| Vec3::new(1.0 + 0.5 * d.x + 0.2 * d.x * d.y, 0.8 + 0.3 * d.y, 0.6 - 0.2 * d.z + 0.1 * (3.0 * d.z * d.z - 1.0));
+    let s: Vec<_> = fibonacci_sphere(4000)
+        .into_iter()
+        .map(|d| gleam_core::sampling::Sample { footprint_sr: 4.0 * std::f32::consts::PI / 4000.0, ..sample(d, f(d)) })
+        .collect();
+    let fit = fit_sh_from_samples(&s).expect("fits");
+    let geo = CubeGeometry::new(64);
+    let mut m = Cubemap::filled(64, Vec3::ZERO);
+    for (k, d) in geo.dirs.iter().enumerate() {
+        m.texels[k] = f(*d);
+    }
+    let proj = Sh9::project(&CubeView { map: &m, geometry: &geo });
+    for n in fibonacci_sphere(200) {
+        let (a, b) = (fit.irradiance(n), proj.irradiance(n));
+        assert!((a - b).abs().max_element() <= 0.05 * b.max_element(), "at {n}: fit {a} vs projection {b}");
+    }
+    assert!(fit_sh_from_samples(&[]).is_none());
+}
+
+#[test]
+fn ggx_prefiltering_matches_the_brute_force_integral() {
+    // A map with a bright spot and a gradient, 32 px faces.
+    let geo = CubeGeometry::new(32);
+    let spot = Vec3::new(0.3, 0.8, -0.5).normalize();
+    let mut m = Cubemap::filled(32, Vec3::ZERO);
+    for (k, d) in geo.dirs.iter().enumerate() {
+        m.texels[k] = Vec3::splat(0.2 + 0.1 * d.y) + Vec3::new(30.0, 25.0, 20.0) * (40.0 * (d.dot(spot) - 1.0)).exp();
+    }
+    let chain = mip_chain(&m);
+    assert_eq!(chain.len(), 6, "32, 16, 8, 4, 2, 1");
+    for (r, n) in [(0.3f32, 256), (0.6, 256), (1.0, 256), (0.5, gleam_core::scene::PREFILTER_SAMPLES)] {
+        let fast = prefilter_level(&chain, r, 8, n);
+        let truth = brute_force_prefilter(&m, r, 8);
+        let mut worst = 0.0f32;
+        for (a, b) in fast.texels.iter().zip(&truth.texels) {
+            worst = worst.max((*a - *b).abs().max_element() / b.max_element().max(0.05));
+        }
+        println!("roughness {r}, {n} samples: worst relative difference {worst:.4}");
+        assert!(worst < 0.2, "roughness {r}, {n} samples: importance-sampled vs brute force differ by {worst}");
+        assert!(fast.texels.iter().all(|t| t.is_finite() && t.min_element() >= 0.0));
+    }
+    // Roughness 0 reads the map itself.
+    let mirror = prefilter_level(&chain, 0.0, 32, 16);
+    assert!(mirror.texels.iter().zip(&m.texels).all(|(a, b)| (*a - *b).abs().max_element() < 1e-4));
+}
+
+#[test]
+fn planner_computes_only_what_the_plan_asks() {
+    let s: Vec<_> = fibonacci_sphere(3000).into_iter().map(|d| sample(d, Vec3::splat(1.0 + d.y.max(0.0)))).collect();
+    let matte = Plan::for_scene(&scene(r#"{"materials": [{"name": "m", "roughness": 0.9}], "lighting": "static"}"#));
+    let e = Planner::new(matte, ComposerKind::Fast).estimate(&s, &mut NoClock).expect("estimates");
+    assert!(e.cubemap.is_none() && e.prefiltered.is_empty() && e.light.is_none() && e.sh.is_some());
+    let glossy = Plan::for_scene(&scene(
+        r#"{"materials": [{"name": "g", "roughness": [0.2, 0.4]}], "lighting": "dynamic", "dominant_light": true}"#,
+    ));
+    let e = Planner::new(glossy.clone(), ComposerKind::Fast).estimate(&s, &mut NoClock).expect("estimates");
+    assert_eq!(e.cubemap.as_ref().map(|c| c.res), glossy.outputs.cubemap_res);
+    assert_eq!(e.prefiltered.len(), glossy.outputs.prefiltered.len());
+    assert!(e.light.is_some() && e.sh.is_some());
+}
