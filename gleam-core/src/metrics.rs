@@ -130,6 +130,21 @@ impl GroundTruth {
         self.evaluate_parts(reduced, &Sh9::project(reduced), dominant_light(reduced))
     }
 
+    /// Worst relative error of the SH irradiance of `sh` against the true
+    /// map's SH irradiance over the comparison directions, divided by the
+    /// brute-force true irradiance (floored at 1e-3 of its mean).
+    #[must_use]
+    pub fn sh_irradiance_error(&self, sh: &Sh9) -> f32 {
+        let mean_irr = self.true_irr.iter().map(|&v| f64::from(v)).sum::<f64>() / self.true_irr.len().max(1) as f64;
+        let floor = (1e-3 * mean_irr) as f32;
+        let mut worst = 0.0f32;
+        for ((n, &ti), &tr) in self.sh_dirs.iter().zip(&self.sh_irr).zip(&self.true_irr) {
+            let ei = luminance(sh.irradiance(*n));
+            worst = worst.max((ei - ti).abs() / tr.max(floor));
+        }
+        worst
+    }
+
     /// Errors from an estimate's reduced map, SH and light.
     #[must_use]
     pub fn evaluate_parts(&self, reduced: &EquirectMap, sh: &Sh9, light: Option<DominantLight>) -> ErrorMetrics {
@@ -155,13 +170,7 @@ impl GroundTruth {
         }
         let rmse_rel = ((se / (3.0 * four_pi)).sqrt() / mean_t) as f32;
         let log_rmse = (sl / four_pi).sqrt() as f32;
-        let mean_irr = self.true_irr.iter().map(|&v| f64::from(v)).sum::<f64>() / self.true_irr.len() as f64;
-        let floor = (1e-3 * mean_irr) as f32;
-        let mut sh_max_rel = 0.0f32;
-        for ((n, &ti), &tr) in self.sh_dirs.iter().zip(&self.sh_irr).zip(&self.true_irr) {
-            let ei = luminance(sh.irradiance(*n));
-            sh_max_rel = sh_max_rel.max((ei - ti).abs() / tr.max(floor));
-        }
+        let sh_max_rel = self.sh_irradiance_error(sh);
         let light_angle_deg = match (light, self.light) {
             (Some(a), Some(b)) => angle_between(a.direction, b.direction).to_degrees(),
             _ => f32::NAN,

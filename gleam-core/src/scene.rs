@@ -227,7 +227,7 @@ impl Plan {
             if levels.is_empty() {
                 omitted.push("prefiltered levels: no glossy material (only mirrors and matte ones)".into());
             } else {
-                omitted.push(format!("prefiltered levels outside the scene's roughness ({levels:?})"));
+                omitted.push(format!("prefiltered levels at other roughness than the scene's {levels:?}"));
             }
             let _ = res;
         } else {
@@ -270,8 +270,8 @@ impl Plan {
 /// Regularised least-squares SH from the samples directly, without a cubemap:
 ///
 /// `argmin_c Σ_i w_i |L_i − Σ_k c_k Y_k(d_i)|² + λ Σ_k |c_k|²`, with
-/// `w_i = r_i Ω_i` (reliability × footprint), normalised so that
-/// `Σ w_i = 4π`, and `λ = 0.05`. Normal equations `(A + λI) c = b`,
+/// `w_i = Ω_i` (the solid angle each sample stands for), normalised so that
+/// `Σ w_i = 4π`, and `λ = 10⁻³`. Normal equations `(A + λI) c = b`,
 /// `A = Σ w Y Yᵀ`, solved by Cholesky in f64. With full, even coverage `A ≈ I`
 /// and this is the projection; where the sphere is not covered, the
 /// regularisation keeps the unobserved modes small instead of letting them
@@ -283,7 +283,7 @@ pub fn fit_sh_from_samples(samples: &[Sample]) -> Option<Sh9> {
     let mut b = [[0.0f64; 3]; 9];
     let mut wsum = 0.0;
     for s in samples.iter().filter(|s| sample_is_valid(s)) {
-        let w = f64::from(s.reliability) * f64::from(s.footprint_sr);
+        let w = f64::from(s.footprint_sr);
         let y = basis(s.dir);
         wsum += w;
         for i in 0..9 {
@@ -300,7 +300,7 @@ pub fn fit_sh_from_samples(samples: &[Sample]) -> Option<Sh9> {
         return None;
     }
     let scale = 4.0 * std::f64::consts::PI / wsum;
-    let lambda = 0.05;
+    let lambda = 1e-3;
     for i in 0..9 {
         for j in i..9 {
             a[i][j] *= scale;

@@ -13,6 +13,7 @@
 //! * [`demo`]: the newcomer's first run.
 //! * [`net`]: the networked peer (library API [`net::Peer`]), discovery and trust.
 //! * [`recording`]: recordings (manifest and frames), and synthetic ones.
+//! * [`scene`]: `unwrap --scene`: compute only what a scene needs.
 //! * [`replay`]: `gleam-peer run`, a networked peer replaying a recording.
 //! * [`InstantClock`]: the monotonic clock handed to gleam-core for stage times.
 
@@ -22,6 +23,7 @@ pub mod net;
 pub mod recording;
 pub mod render;
 pub mod replay;
+pub mod scene;
 pub mod unwrap;
 
 use std::time::Instant;

@@ -145,6 +145,9 @@ enum Command {
         /// Print the report as one JSON object on the last line (times in ms).
         #[arg(long)]
         json: bool,
+        /// A scene file (JSON, docs/scene.md): compute only what it needs; its plan replaces --policy.
+        #[arg(long)]
+        scene: Option<PathBuf>,
     },
     /// Render a synthetic view of a mirror ball in an environment map (PREFIX.exr or .png, and PREFIX.json).
     Render {
@@ -371,7 +374,17 @@ fn main() -> Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
-        Command::Unwrap { views, policy, out, width, sh, preview, truth, json } => {
+        Command::Unwrap { views, policy, out, width, sh, preview, truth, json, scene: Some(scene_path) } => {
+            let (policy, composer) = policy.build()?;
+            let scene = gleam_peer::scene::read_scene(&scene_path)?;
+            let opts = UnwrapOptions { views, policy, composer, out, width, sh, preview, truth };
+            let r = gleam_peer::scene::unwrap_scene(&opts, &scene, composer)?;
+            print!("{}", gleam_peer::scene::format_scene_report(&r));
+            if json {
+                println!("{}", serde_json::to_string(&r).context("serialising the report")?);
+            }
+        }
+        Command::Unwrap { views, policy, out, width, sh, preview, truth, json, scene: None } => {
             let (policy, composer) = policy.build()?;
             let r = unwrap::run(&UnwrapOptions { views, policy, composer, out, width, sh, preview, truth })?;
             print_report(&r, json)?;

@@ -8,7 +8,7 @@ use gleam_core::estimate::{Estimate, Estimator, Quality};
 use gleam_core::light::DominantLight;
 use gleam_core::metrics::{ErrorMetrics, GroundTruth, GroundTruthError, COMPARISON_WIDTH};
 use gleam_core::policy::{Policy, PolicyError};
-use gleam_core::sampling::{sample_view, SampleOrder, SamplingError, SamplingOptions, SamplingStats};
+use gleam_core::sampling::{sample_view, Sample, SampleOrder, SamplingError, SamplingOptions, SamplingStats};
 use gleam_core::sh::Sh9;
 use gleam_core::sphere::EquirectMap;
 use gleam_core::store::{Batch, SampleStore, StoreStats};
@@ -132,6 +132,18 @@ pub fn estimate_views(
     composer: ComposerKind,
 ) -> Result<(Estimate, Vec<SamplingStats>, StoreStats, f64), UnwrapError> {
     policy.validate()?;
+    let (live, stats, store, now, sample_ms) = sample_views(views, policy)?;
+    let mut est = Estimator::new(*policy, composer);
+    let estimate = est.estimate(&live, now, &mut InstantClock::new())?;
+    Ok((estimate, stats, store, sample_ms))
+}
+
+/// Live samples at the latest view's time, the per-view counts, the store's
+/// counters, that time and the sampling time in ms.
+pub type SampledViews = (Vec<Sample>, Vec<SamplingStats>, StoreStats, i64, f64);
+
+/// Samples loaded views into a store (each view its own source).
+pub fn sample_views(views: &[LoadedView], policy: &Policy) -> Result<SampledViews, UnwrapError> {
     let t0 = Instant::now();
     let now = views.iter().map(|v| v.meta.timestamp_ms).max().unwrap_or(0);
     let mut store = SampleStore::new(policy.store_config());
@@ -149,9 +161,7 @@ pub fn estimate_views(
     let sample_ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut live = Vec::new();
     store.live_samples(now, &mut live);
-    let mut est = Estimator::new(*policy, composer);
-    let estimate = est.estimate(&live, now, &mut InstantClock::new())?;
-    Ok((estimate, stats, store.stats(), sample_ms))
+    Ok((live, stats, store.stats(), now, sample_ms))
 }
 
 /// Runs `unwrap`.

@@ -114,6 +114,18 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Scene-driven plans against the full pipeline: time per update and the error that matters.
+    SceneBench {
+        /// Environment map; the embedded default when absent.
+        #[arg(long)]
+        env: Option<PathBuf>,
+        /// Timed repetitions of each (median reported).
+        #[arg(long, default_value_t = 15)]
+        reps: usize,
+        /// Also write every figure as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// The host as its own process, for relay-bench (not for classrooms: use gleam-host).
     #[command(hide = true)]
     Host {
@@ -338,6 +350,40 @@ fn main() -> Result<()> {
             }
             if let Some(p) = json {
                 std::fs::write(&p, serde_json::to_string_pretty(&all)?).with_context(|| format!("{}", p.display()))?;
+            }
+        }
+        Command::SceneBench { env, reps, json } => {
+            let (env, name) = match &env {
+                Some(p) => (gleam_peer::files::read_env_map(p)?.0, p.display().to_string()),
+                None => (
+                    gleam_peer::files::decode_env_exr(gleam_peer::DEFAULT_ENV_EXR, Path::new(gleam_peer::DEFAULT_ENV_NAME))?.0,
+                    gleam_peer::DEFAULT_ENV_NAME.to_string(),
+                ),
+            };
+            let rows = gleam_sim::scenebench::run(&env, reps)?;
+            println!("scene-driven plans on {name}, median of {reps} updates each");
+            println!("| scene | lighting | samples | plan ms | full ms | full + GGX ms | speed-up vs full | error | plan | full |");
+            println!("|---|---|---|---|---|---|---|---|---|---|");
+            for r in &rows {
+                println!(
+                    "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1}x | {} | {:.4} | {:.4} |",
+                    r.scene,
+                    if r.dynamic { "dynamic" } else { "static" },
+                    r.samples,
+                    r.plan_ms,
+                    r.full_ms,
+                    r.full_prefilter_ms,
+                    r.full_ms / r.plan_ms,
+                    r.error_kind,
+                    r.plan_error,
+                    r.full_error
+                );
+            }
+            for r in rows.iter().filter(|r| !r.dynamic) {
+                println!("{}: left out: {}", r.scene, r.omitted.join("; "));
+            }
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&rows)?).with_context(|| format!("{}", p.display()))?;
             }
         }
         Command::Host { state_dir, queue } => gleam_sim::relaybench::host_main(&state_dir, queue)?,
