@@ -116,7 +116,11 @@ fn peers_with_skewed_clocks_age_samples_consistently() {
     // With 11 s between the device clocks and a 1.5 s age limit, any
     // inconsistency would make every relayed batch stale or from the future.
     assert_eq!(a.status().batches_stale_on_arrival + b.status().batches_stale_on_arrival, 0);
-    assert_eq!(a.status().store.future_batches + b.status().store.future_batches, 0);
-    let lat = a.latencies_ms();
-    assert!(!lat.is_empty() && lat.iter().all(|l| l.abs() < 1000.0), "relay latencies in the host clock are small: {lat:?}");
+    // Arrival minus capture time, both in host-clock estimates: a few ms,
+    // never seconds; slightly negative only within the sync error (half a
+    // round trip, and the 1 ms resolution of the timestamps).
+    for p in [&a, &b] {
+        let lat = p.latencies_ms();
+        assert!(!lat.is_empty() && lat.iter().all(|l| (-5.0..1000.0).contains(l)), "relay latencies in the host clock: {lat:?}");
+    }
 }

@@ -53,19 +53,9 @@ pub fn default_policies() -> Vec<(String, Policy)> {
     v
 }
 
-/// One measured point.
-#[derive(Debug, Clone, Serialize)]
-pub struct Point {
-    /// Map.
-    pub map: String,
-    /// Policy name.
-    pub policy: String,
-    /// Viewpoints.
-    pub viewpoints: usize,
-    /// Composer.
-    pub composer: &'static str,
-    /// Dynamic lighting.
-    pub dynamic: bool,
+/// The figures of a point (of one map, or averaged over maps).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Figures {
     /// Mean over peers of the final estimate's log RMSE.
     pub final_log_rmse: f64,
     /// Mean over peers of the mean log RMSE of every scored estimate.
@@ -84,6 +74,24 @@ pub struct Point {
     pub e2e_p99_ms: f64,
     /// Mean recovery time after the lamp switches, ms (dynamic; NaN when static or never).
     pub recovery_ms: f64,
+}
+
+/// One measured point.
+#[derive(Debug, Clone, Serialize)]
+pub struct Point {
+    /// Map.
+    pub map: String,
+    /// Policy name.
+    pub policy: String,
+    /// Viewpoints.
+    pub viewpoints: usize,
+    /// Composer.
+    pub composer: &'static str,
+    /// Dynamic lighting.
+    pub dynamic: bool,
+    /// The figures.
+    #[serde(flatten)]
+    pub figures: Figures,
     /// Switches after which some peer never recovered.
     pub never_recovered: usize,
 }
@@ -134,15 +142,17 @@ pub fn run(cfg: &ReportConfig) -> Result<Vec<Point>> {
                             viewpoints: n,
                             composer: composer.name(),
                             dynamic,
-                            final_log_rmse: mean(r.peers.iter().filter_map(|p| p.error.map(|e| e.log_rmse as f64))),
-                            run_log_rmse: mean(r.peers.iter().map(|p| p.mean_log_rmse)),
-                            sh_max_rel: mean(r.peers.iter().filter_map(|p| p.error.map(|e| e.sh_max_rel as f64))),
-                            coverage: r.mean_coverage(),
-                            compose_ms: mean(r.peers.iter().map(|p| p.compose_ms)),
-                            update_interval_ms: mean(r.peers.iter().map(|p| p.update_interval_ms)),
-                            e2e_p50_ms: mean(r.peers.iter().filter_map(|p| p.e2e_latency_ms.map(|l| l.0 as f64))),
-                            e2e_p99_ms: mean(r.peers.iter().filter_map(|p| p.e2e_latency_ms.map(|l| l.1 as f64))),
-                            recovery_ms: if dynamic { mean(rec.into_iter()) } else { f64::NAN },
+                            figures: Figures {
+                                final_log_rmse: mean(r.peers.iter().filter_map(|p| p.error.map(|e| e.log_rmse as f64))),
+                                run_log_rmse: mean(r.peers.iter().map(|p| p.mean_log_rmse)),
+                                sh_max_rel: mean(r.peers.iter().filter_map(|p| p.error.map(|e| e.sh_max_rel as f64))),
+                                coverage: r.mean_coverage(),
+                                compose_ms: mean(r.peers.iter().map(|p| p.compose_ms)),
+                                update_interval_ms: mean(r.peers.iter().map(|p| p.update_interval_ms)),
+                                e2e_p50_ms: mean(r.peers.iter().filter_map(|p| p.e2e_latency_ms.map(|l| l.0 as f64))),
+                                e2e_p99_ms: mean(r.peers.iter().filter_map(|p| p.e2e_latency_ms.map(|l| l.1 as f64))),
+                                recovery_ms: if dynamic { mean(rec.into_iter()) } else { f64::NAN },
+                            },
                             never_recovered: never,
                         });
                         bar.inc(1);
@@ -189,24 +199,9 @@ pub struct Aggregate {
     pub composer: &'static str,
     /// Dynamic lighting.
     pub dynamic: bool,
-    /// Means over the maps of the point's figures.
-    pub final_log_rmse: f64,
-    /// Mean of the run-long error.
-    pub run_log_rmse: f64,
-    /// SH error.
-    pub sh_max_rel: f64,
-    /// Coverage.
-    pub coverage: f64,
-    /// Composition time.
-    pub compose_ms: f64,
-    /// Update interval.
-    pub update_interval_ms: f64,
-    /// End-to-end p50.
-    pub e2e_p50_ms: f64,
-    /// End-to-end p99.
-    pub e2e_p99_ms: f64,
-    /// Recovery.
-    pub recovery_ms: f64,
+    /// Means over the maps.
+    #[serde(flatten)]
+    pub figures: Figures,
     /// On the Pareto front of error against composition time (within its lighting).
     pub pareto: bool,
 }
@@ -229,17 +224,19 @@ pub fn aggregate(points: &[Point]) -> Vec<Aggregate> {
                 .iter()
                 .filter(|p| p.policy == policy && p.viewpoints == viewpoints && p.composer == composer && p.dynamic == dynamic)
                 .collect();
-            let m = |f: &dyn Fn(&Point) -> f64| mean(sel.iter().map(|p| f(p)));
+            let m = |f: &dyn Fn(&Figures) -> f64| mean(sel.iter().map(|p| f(&p.figures)));
             Aggregate {
-                final_log_rmse: m(&|p| p.final_log_rmse),
-                run_log_rmse: m(&|p| p.run_log_rmse),
-                sh_max_rel: m(&|p| p.sh_max_rel),
-                coverage: m(&|p| p.coverage),
-                compose_ms: m(&|p| p.compose_ms),
-                update_interval_ms: m(&|p| p.update_interval_ms),
-                e2e_p50_ms: m(&|p| p.e2e_p50_ms),
-                e2e_p99_ms: m(&|p| p.e2e_p99_ms),
-                recovery_ms: m(&|p| p.recovery_ms),
+                figures: Figures {
+                    final_log_rmse: m(&|p| p.final_log_rmse),
+                    run_log_rmse: m(&|p| p.run_log_rmse),
+                    sh_max_rel: m(&|p| p.sh_max_rel),
+                    coverage: m(&|p| p.coverage),
+                    compose_ms: m(&|p| p.compose_ms),
+                    update_interval_ms: m(&|p| p.update_interval_ms),
+                    e2e_p50_ms: m(&|p| p.e2e_p50_ms),
+                    e2e_p99_ms: m(&|p| p.e2e_p99_ms),
+                    recovery_ms: m(&|p| p.recovery_ms),
+                },
                 policy,
                 viewpoints,
                 composer,
@@ -251,10 +248,11 @@ pub fn aggregate(points: &[Point]) -> Vec<Aggregate> {
     let snapshot = out.clone();
     for a in &mut out {
         a.pareto = !snapshot.iter().any(|b| {
+            let (fa, fb) = (&a.figures, &b.figures);
             b.dynamic == a.dynamic
-                && b.run_log_rmse <= a.run_log_rmse
-                && b.compose_ms <= a.compose_ms
-                && (b.run_log_rmse < a.run_log_rmse || b.compose_ms < a.compose_ms)
+                && fb.run_log_rmse <= fa.run_log_rmse
+                && fb.compose_ms <= fa.compose_ms
+                && (fb.run_log_rmse < fa.run_log_rmse || fb.compose_ms < fa.compose_ms)
         });
     }
     out
@@ -282,6 +280,7 @@ pub fn write(out: &Path, points: &[Point], agg: &[Aggregate], command: &str) -> 
         let _ = writeln!(s, "| policy | N | composer | run log RMSE | final log RMSE | SH max rel | coverage | compose ms | update ms | e2e p50 ms | e2e p99 ms | recovery ms | front |");
         let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for a in sel {
+            let g = &a.figures;
             let f = |v: f64, d: usize| if v.is_finite() { format!("{v:.d$}") } else { "-".into() };
             let _ = writeln!(
                 s,
@@ -289,15 +288,15 @@ pub fn write(out: &Path, points: &[Point], agg: &[Aggregate], command: &str) -> 
                 a.policy,
                 a.viewpoints,
                 a.composer,
-                f(a.run_log_rmse, 4),
-                f(a.final_log_rmse, 4),
-                f(a.sh_max_rel, 4),
-                f(a.coverage, 3),
-                f(a.compose_ms, 2),
-                f(a.update_interval_ms, 1),
-                f(a.e2e_p50_ms, 1),
-                f(a.e2e_p99_ms, 1),
-                f(a.recovery_ms, 0),
+                f(g.run_log_rmse, 4),
+                f(g.final_log_rmse, 4),
+                f(g.sh_max_rel, 4),
+                f(g.coverage, 3),
+                f(g.compose_ms, 2),
+                f(g.update_interval_ms, 1),
+                f(g.e2e_p50_ms, 1),
+                f(g.e2e_p99_ms, 1),
+                f(g.recovery_ms, 0),
                 if a.pareto { "*" } else { "" }
             );
         }
@@ -310,12 +309,14 @@ pub fn write(out: &Path, points: &[Point], agg: &[Aggregate], command: &str) -> 
 
 fn plot(path: &Path, agg: &[Aggregate]) -> Result<()> {
     use plotters::prelude::*;
-    let pts: Vec<&Aggregate> =
-        agg.iter().filter(|a| a.compose_ms.is_finite() && a.compose_ms > 0.0 && a.run_log_rmse.is_finite()).collect();
+    let pts: Vec<&Aggregate> = agg
+        .iter()
+        .filter(|a| a.figures.compose_ms.is_finite() && a.figures.compose_ms > 0.0 && a.figures.run_log_rmse.is_finite())
+        .collect();
     anyhow::ensure!(!pts.is_empty(), "nothing to plot");
-    let xmin = pts.iter().map(|a| a.compose_ms).fold(f64::INFINITY, f64::min) * 0.8;
-    let xmax = pts.iter().map(|a| a.compose_ms).fold(0.0, f64::max) * 1.25;
-    let ymax = pts.iter().map(|a| a.run_log_rmse).fold(0.0, f64::max) * 1.1;
+    let xmin = pts.iter().map(|a| a.figures.compose_ms).fold(f64::INFINITY, f64::min) * 0.8;
+    let xmax = pts.iter().map(|a| a.figures.compose_ms).fold(0.0, f64::max) * 1.25;
+    let ymax = pts.iter().map(|a| a.figures.run_log_rmse).fold(0.0, f64::max) * 1.1;
     let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut chart = ChartBuilder::on(&root)
@@ -338,8 +339,11 @@ fn plot(path: &Path, agg: &[Aggregate]) -> Result<()> {
         ("reference, dynamic", "reference", true, MAGENTA),
     ];
     for (label, comp, dynamic, colour) in series {
-        let sel: Vec<(f64, f64)> =
-            pts.iter().filter(|a| a.composer == comp && a.dynamic == dynamic).map(|a| (a.compose_ms, a.run_log_rmse)).collect();
+        let sel: Vec<(f64, f64)> = pts
+            .iter()
+            .filter(|a| a.composer == comp && a.dynamic == dynamic)
+            .map(|a| (a.figures.compose_ms, a.figures.run_log_rmse))
+            .collect();
         if sel.is_empty() {
             continue;
         }
@@ -351,7 +355,7 @@ fn plot(path: &Path, agg: &[Aggregate]) -> Result<()> {
     }
     for dynamic in [false, true] {
         let mut front: Vec<(f64, f64)> =
-            pts.iter().filter(|a| a.pareto && a.dynamic == dynamic).map(|a| (a.compose_ms, a.run_log_rmse)).collect();
+            pts.iter().filter(|a| a.pareto && a.dynamic == dynamic).map(|a| (a.figures.compose_ms, a.figures.run_log_rmse)).collect();
         front.sort_by(|a, b| a.0.total_cmp(&b.0));
         if front.len() > 1 {
             let style = if dynamic { BLACK.mix(0.4).stroke_width(2) } else { BLACK.stroke_width(2) };
