@@ -20,8 +20,9 @@
 //!   or is matte; the dominant light only when the scene asks for it.
 //! * Dynamic rooms get the paper's fresh policy (200 ms age, 33 ms updates);
 //!   static rooms a long memory (1500 ms, 100 ms updates). The budget per
-//!   list follows the finest output: 500 samples for SH only, 2000 for
-//!   glossy, 4000 for a mirror seen by one device (2000 with more).
+//!   list follows the finest output: 500 samples for SH only (and at most
+//!   [`SH_ONLY_CAPACITY`] held), 2000 for glossy, 4000 for a mirror seen by
+//!   one device (2000 with more).
 
 use crate::clock::{Clock, Lap};
 use crate::compose::{ComposeError, Composer, ComposerKind};
@@ -40,6 +41,8 @@ use serde::{Deserialize, Serialize};
 pub const MATTE_ROUGHNESS: f32 = 0.6;
 /// Roughness below which a material is a mirror (reads the cubemap directly).
 pub const MIRROR_ROUGHNESS: f32 = 0.05;
+/// Samples an SH-only plan keeps (the store's capacity).
+pub const SH_ONLY_CAPACITY: usize = 8000;
 /// Importance samples a texel of a prefiltered level.
 pub const PREFILTER_SAMPLES: u32 = 256;
 
@@ -259,6 +262,12 @@ impl Plan {
         };
         let mut policy = Policy::custom(samples, if dynamic { 200 } else { 1500 }, cubemap_res.unwrap_or(8));
         policy.update_interval_ms = if dynamic { 33 } else { 100 };
+        if all_matte {
+            // Nine coefficients are fitted well by a few thousand samples;
+            // more only cost time. The store keeps the newest.
+            policy.capacity = SH_ONLY_CAPACITY;
+            omitted.push(format!("samples beyond the newest {SH_ONLY_CAPACITY}: nine SH coefficients do not need them"));
+        }
         Plan {
             outputs: Outputs { sh: diffuse || all_matte, cubemap_res, prefiltered, dominant_light: scene.dominant_light },
             policy,

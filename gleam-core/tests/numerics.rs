@@ -419,3 +419,51 @@ fn no_samples_is_a_clear_error_and_one_sample_fills_the_sphere() {
     let e = est.estimate(&[sample(Vec3::X, Vec3::ONE)], 0, &mut NoClock).expect("one texel a face");
     assert!(e.sh.coeffs.iter().all(|c| c.is_finite()));
 }
+
+// ---- Families of inputs (property tests) --------------------------------
+
+mod families {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn extreme_sample() -> impl Strategy<Value = Sample> {
+        (
+            (-1f32..1.0, -1f32..1.0, -1f32..1.0).prop_filter("non-zero", |(x, y, z)| x * x + y * y + z * z > 1e-6),
+            -6f32..5.0,
+            0f32..PI,
+            -12f32..0.0,
+        )
+            .prop_map(|((x, y, z), log_l, dev, log_fp)| Sample {
+                reliability: Reliability::Paper.score(dev, 0.004),
+                footprint_sr: 10f32.powf(log_fp),
+                ..sample(Vec3::new(x, y, z), Vec3::new(1.0, 0.5, 0.25) * 10f32.powf(log_l))
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+        /// Radiance over 11 decades, the paper's reliability over every
+        /// deviation, footprints over 12 decades: every texel of both
+        /// composers stays finite, non-negative and within the inputs' range.
+        #[test]
+        fn extreme_mixtures_stay_convex(samples in proptest::collection::vec(extreme_sample(), 1..60), res in 1usize..12) {
+            for (name, mut c) in composers() {
+                let out = c.compose(&samples, &ComposeParams { face_res: res, radius: 2.0, sharpness: 2.0 }, &mut NoClock).expect("composes");
+                assert_convex(&out.cubemap, &samples, name);
+            }
+        }
+
+        /// Any rotation-and-position of a camera outside the ball gives
+        /// finite samples with unit directions and positive footprints.
+        #[test]
+        fn any_outside_viewpoint_samples_finitely(az in -360f64..360.0, el in -89f64..89.0, dist in 0.031f64..30.0, fov in 5f64..150.0) {
+            let meta = view(az, el, dist, 48, 36, fov, 0.03);
+            let img = RgbImage::filled(48, 36, Vec3::ONE);
+            let (s, _) = sample_view(&img, &meta, &opts()).expect("samples");
+            for x in &s {
+                prop_assert!((x.dir.length() - 1.0).abs() < 1e-4 && x.reliability.is_finite() && x.footprint_sr.is_finite() && x.footprint_sr > 0.0);
+            }
+        }
+    }
+}

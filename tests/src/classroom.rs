@@ -460,9 +460,12 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
         }
     }
     let host_stats = host.stats.stats();
-    for p in peers.into_iter().flatten() {
-        p.shutdown();
-    }
+    // Stop every peer at once: each waits for its bye to be acknowledged.
+    std::thread::scope(|scope| {
+        for p in peers.into_iter().flatten() {
+            scope.spawn(move || p.shutdown());
+        }
+    });
     host.stop();
     let _ = std::fs::remove_dir_all(&state);
     let report = ClassroomReport {

@@ -5,7 +5,8 @@
 //!
 //! Samples: 4 devices around the probe (the classroom viewpoints), each
 //! contributing its frames within the policy's age at 30 frames a second
-//! (at most 10 a device), sampled at the policy's budget. The full pipeline
+//! (at most 10 a device), sampled at the plan's budget; the plan keeps at
+//! most its store capacity (the newest), the full pipeline all of them. The full pipeline
 //! is what gleam does without a scene: compose a 128 px cubemap, project SH,
 //! find the dominant light, and (for the glossy scene's comparison) prefilter
 //! GGX levels every 0.1 from 0.1 to 1.0.
@@ -131,10 +132,16 @@ pub fn run(env: &EquirectMap, reps: usize) -> Result<Vec<Row>> {
     for dynamic in [false, true] {
         for (name, scene) in scenes(dynamic) {
             let plan = Plan::for_scene(&scene);
-            let samples = samples_for(env, &plan.policy);
+            let mut samples = samples_for(env, &plan.policy);
+            // The store holds at most `capacity` samples, the newest (the last added).
+            if samples.len() > plan.policy.capacity {
+                samples.drain(..samples.len() - plan.policy.capacity);
+            }
             let mut planner = Planner::new(plan.clone(), ComposerKind::Fast);
             let mut full_policy = plan.policy;
             full_policy.face_res = 128;
+            // The full pipeline sees every sample the devices sent.
+            let full_samples = samples_for(env, &plan.policy);
             let mut full = Estimator::new(full_policy, ComposerKind::Fast);
             let (mut tp, mut tf, mut tfp) = (Vec::new(), Vec::new(), Vec::new());
             let mut last_plan = None;
@@ -145,7 +152,7 @@ pub fn run(env: &EquirectMap, reps: usize) -> Result<Vec<Row>> {
                 tp.push(t.elapsed().as_secs_f64() * 1e3);
                 last_plan = Some(e);
                 let t = Instant::now();
-                let f = full.estimate(&samples, 0, &mut NoClock)?;
+                let f = full.estimate(&full_samples, 0, &mut NoClock)?;
                 tf.push(t.elapsed().as_secs_f64() * 1e3);
                 let chain = mip_chain(&f.composition.cubemap);
                 for r in 1..=10 {
