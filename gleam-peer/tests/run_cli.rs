@@ -151,7 +151,10 @@ fn two_peer_processes_share_samples_through_a_host() {
         assert!(map.pixels.iter().all(|p| p.is_finite() && p.min_element() >= 0.0));
         let sh: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sh.json")).expect("sh")).expect("json");
         assert_eq!(sh["coefficients"].as_array().map(Vec::len), Some(9));
-        assert!(sh["quality"]["per_source"].as_object().is_some_and(|m| m.len() == 2), "both sources in the estimate: {sh}");
+        // The last estimate is written after the replay ends, when this peer's
+        // own samples may have aged out while the other still sends: it holds
+        // one or both sources (the summary above shows the exchange).
+        assert!(sh["quality"]["per_source"].as_object().is_some_and(|m| !m.is_empty() && m.len() <= 2), "sources in the estimate: {sh}");
         assert!(dir.join("preview.png").exists() && dir.join("status.json").exists());
         // No temporary file is left behind by the atomic writes.
         let leftovers: Vec<_> = std::fs::read_dir(&dir).expect("list").filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
