@@ -77,27 +77,7 @@ fn bench(c: &mut Criterion) {
     sh.bench_function("sh-projection (baseline)", |b| {
         b.iter(|| black_box(gleam_core::sh::Sh9::project(&gleam_core::sphere::CubeView { map: &comp.cubemap, geometry: &geo })))
     });
-    sh.bench_function("sh-conditioning", |b| {
-        b.iter(|| {
-            let res = geo.res;
-            let stride = res.div_ceil(16);
-            let mut total = 0.0;
-            let mut obs = Vec::new();
-            for face in 0..6 {
-                for j in (0..res).step_by(stride) {
-                    for i in (0..res).step_by(stride) {
-                        let k = face * res * res + j * res + i;
-                        let w = f64::from(geo.solid_angle_of(k));
-                        total += w;
-                        if comp.reached[k] {
-                            obs.push((geo.dirs[k], w));
-                        }
-                    }
-                }
-            }
-            black_box(gleam_core::sh::symmetric_eigenvalues(gleam_core::sh::observed_gram(obs.into_iter(), total)))
-        })
-    });
+    sh.bench_function("sh-conditioning", |b| b.iter(|| black_box(gleam_core::estimate::sh_conditioning(&geo, &comp.reached))));
     sh.finish();
 }
 

@@ -80,33 +80,6 @@ impl Estimator {
         &self.policy
     }
 
-    /// Eigenvalues of the observed SH Gram matrix on a grid of at most 16x16
-    /// texels a face (every `res / 16`-th texel, weighted by its solid angle):
-    /// (condition number or `None`, smallest eigenvalue).
-    fn sh_conditioning(&self, reached: &[bool]) -> (Option<f32>, f32) {
-        let g = &self.geometry;
-        let res = g.res;
-        let stride = res.div_ceil(16).max(1);
-        let mut total = 0.0f64;
-        let mut observed = Vec::new();
-        for face in 0..6 {
-            for j in (0..res).step_by(stride) {
-                for i in (0..res).step_by(stride) {
-                    let k = face * res * res + j * res + i;
-                    let w = f64::from(g.solid_angle_of(k));
-                    total += w;
-                    if reached.get(k).copied().unwrap_or(false) {
-                        observed.push((g.dirs[k], w));
-                    }
-                }
-            }
-        }
-        let e = crate::sh::symmetric_eigenvalues(crate::sh::observed_gram(observed.into_iter(), total));
-        let (lo, hi) = (e[0].max(0.0), e[8]);
-        let cond = if lo > 1e-6 { Some((hi / lo) as f32) } else { None };
-        (cond, lo as f32)
-    }
-
     /// Estimates from `samples` at `now_ms`.
     pub fn estimate(&mut self, samples: &[Sample], now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
         let composition = self.composer.compose(samples, &self.policy.compose_params(), clock)?;
@@ -122,7 +95,7 @@ impl Estimator {
             *per_source.entry(s.source).or_insert(0) += 1;
             oldest = oldest.min(s.timestamp_ms);
         }
-        let (sh_condition, sh_min_eigenvalue) = self.sh_conditioning(&composition.reached);
+        let (sh_condition, sh_min_eigenvalue) = sh_conditioning(&self.geometry, &composition.reached);
         let mut times = composition.times;
         times.sh_ms = sh_ms;
         times.light_ms = light_ms;
@@ -137,4 +110,32 @@ impl Estimator {
         };
         Ok(Estimate { composition, sh, light, quality })
     }
+}
+
+/// Eigenvalues of the observed SH Gram matrix on a grid of at most 16x16
+/// texels a face (every `res / 16`-th texel, weighted by its solid angle),
+/// `reached` marking the texels samples reached: (condition number, or
+/// `None` when a mode is unobserved; smallest eigenvalue).
+#[must_use]
+pub fn sh_conditioning(g: &CubeGeometry, reached: &[bool]) -> (Option<f32>, f32) {
+    let res = g.res;
+    let stride = res.div_ceil(16).max(1);
+    let mut total = 0.0f64;
+    let mut observed = Vec::new();
+    for face in 0..6 {
+        for j in (0..res).step_by(stride) {
+            for i in (0..res).step_by(stride) {
+                let k = face * res * res + j * res + i;
+                let w = f64::from(g.solid_angle_of(k));
+                total += w;
+                if reached.get(k).copied().unwrap_or(false) {
+                    observed.push((g.dirs[k], w));
+                }
+            }
+        }
+    }
+    let e = crate::sh::symmetric_eigenvalues(crate::sh::observed_gram(observed.into_iter(), total));
+    let (lo, hi) = (e[0].max(0.0), e[8]);
+    let cond = if lo > 1e-6 { Some((hi / lo) as f32) } else { None };
+    (cond, lo as f32)
 }
