@@ -396,6 +396,13 @@ pub struct PlanEstimate {
     pub coverage: Option<f32>,
     /// Milliseconds per stage: compose, SH, prefilter, light.
     pub times_ms: [f64; 4],
+    /// Samples given to the plan.
+    pub samples_used: usize,
+    /// Samples given per source.
+    pub per_source: std::collections::BTreeMap<crate::sampling::SourceId, usize>,
+    /// Timestamp of the oldest sample given, ms (`None` for no samples):
+    /// freshness is `now` minus this.
+    pub oldest_ms: Option<i64>,
 }
 
 /// Runs plans; reuses its buffers.
@@ -472,6 +479,11 @@ impl Planner {
             None
         };
         times[3] = lap.lap_ms();
-        Ok(PlanEstimate { cubemap, sh, prefiltered, light, coverage, times_ms: times })
+        let mut per_source = std::collections::BTreeMap::new();
+        for s in samples {
+            *per_source.entry(s.source).or_insert(0) += 1;
+        }
+        let oldest_ms = samples.iter().map(|s| s.timestamp_ms).min();
+        Ok(PlanEstimate { cubemap, sh, prefiltered, light, coverage, times_ms: times, samples_used: samples.len(), per_source, oldest_ms })
     }
 }

@@ -135,3 +135,18 @@ fn planner_computes_only_what_the_plan_asks() {
     assert_eq!(e.prefiltered.len(), glossy.outputs.prefiltered.len());
     assert!(e.light.is_some() && e.sh.is_some());
 }
+
+#[test]
+fn the_example_scenes_in_docs_parse_and_plan_as_documented() {
+    let matte = Plan::for_scene(&scene(include_str!("../../docs/scenes/matte.json")));
+    assert!(matte.outputs.sh && matte.outputs.cubemap_res.is_none() && matte.outputs.prefiltered.is_empty());
+    assert_eq!((matte.policy.max_age_ms, matte.policy.update_interval_ms), (200, 33), "dynamic room");
+    let mixed = Plan::for_scene(&scene(include_str!("../../docs/scenes/mixed.json")));
+    let levels: Vec<f32> = mixed.outputs.prefiltered.iter().map(|l| l.0).collect();
+    assert_eq!(levels, vec![0.3, 0.4, 0.5], "levels inside brushed steel's [0.3, 0.5] only");
+    assert!(mixed.outputs.sh && mixed.outputs.dominant_light && mixed.outputs.cubemap_res.is_some_and(|r| r < 128));
+    let mirror = Plan::for_scene(&scene(include_str!("../../docs/scenes/mirror.json")));
+    assert_eq!(mirror.outputs.cubemap_res, Some(128));
+    assert!(!mirror.outputs.sh && mirror.outputs.prefiltered.is_empty(), "a smooth metal: no SH, no levels");
+    assert_eq!(mirror.policy.samples_per_list, 4000, "a mirror seen by one device");
+}

@@ -294,6 +294,9 @@ enum Command {
         clock_offset_ms: i64,
         #[command(flatten)]
         policy: PolicyArgs,
+        /// A scene file (JSON, docs/scene.md): compute only what it needs; its plan replaces --policy.
+        #[arg(long)]
+        scene: Option<PathBuf>,
         /// Print the summary as one JSON object on the last line.
         #[arg(long)]
         json: bool,
@@ -490,9 +493,21 @@ fn main() -> Result<()> {
             width,
             clock_offset_ms,
             policy,
+            scene,
             json,
         } => {
             let (policy, composer) = policy.build()?;
+            let plan = match &scene {
+                Some(p) => {
+                    let plan = gleam_core::scene::Plan::for_scene(&gleam_peer::scene::read_scene(p)?);
+                    print!("{}", gleam_peer::scene::format_plan(&plan));
+                    if plan.outputs.cubemap_res.is_none() {
+                        println!("not written (the scene does not need it): estimate.exr, preview.png");
+                    }
+                    Some(plan)
+                }
+                None => None,
+            };
             let discovery: Arc<dyn Discovery> =
                 if hosts.is_empty() { Arc::new(MdnsDiscovery) } else { Arc::new(StaticDiscovery { addrs: hosts }) };
             let trust = match (fingerprint, known_hosts) {
@@ -510,6 +525,7 @@ fn main() -> Result<()> {
             let mut config = PeerConfig::new(&name, &room, &secret, &target, discovery, trust);
             config.policy = policy;
             config.composer = composer;
+            config.plan = plan;
             config.device_clock_offset_ms = clock_offset_ms;
             let opts = RunOptions {
                 config,

@@ -6,14 +6,19 @@
 //! Files in `--out`, rewritten every `--write-interval-ms`:
 //! `estimate.exr` (equirectangular, conventions of `docs/conventions.md`),
 //! `sh.json` (SH, dominant light, quality factors), `preview.png`,
-//! `status.json` (connection and counters).
+//! `status.json` (connection and counters). With a scene plan
+//! (`PeerConfig::plan`), only what the plan computes: `estimate.exr` and
+//! `preview.png` only when it composes a cubemap, `estimate-ggx-R.exr` for
+//! each prefiltered roughness R, and `sh.json` with the SH and light it has,
+//! its quality factors and the plan itself.
 
 use crate::files::{self, FileError};
-use crate::net::{Peer, PeerConfig, PeerStatus, StartError};
+use crate::net::{Peer, PeerConfig, PeerOutput, PeerStatus, StartError};
 use crate::recording::{self, RecordingError};
 use crate::unwrap::ShFile;
 use gleam_core::estimate::Quality;
 use gleam_core::light::DominantLight;
+use gleam_core::scene::Plan;
 use gleam_core::sphere::EquirectMap;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -226,20 +231,94 @@ fn replay_frames(
     }
 }
 
+/// The SH file of `run --scene`: only what the plan computed.
+#[derive(Debug, Serialize)]
+struct PlannedFile<'a> {
+    /// Coefficients and their convention, when the plan has SH.
+    #[serde(flatten)]
+    sh: Option<ShFile>,
+    /// The dominant light, when the plan has one.
+    light: Option<LightJson>,
+    /// Quality factors of a planned estimate.
+    quality: PlannedQuality<'a>,
+    /// Host-clock time of the estimate, ms.
+    at_host_ms: i64,
+    /// Its number.
+    number: u64,
+    /// The plan it followed.
+    plan: &'a Plan,
+}
+
+/// Quality factors of a planned estimate.
+#[derive(Debug, Serialize)]
+struct PlannedQuality<'a> {
+    /// Coverage of the composed map (`None`: the plan composes none).
+    coverage: Option<f32>,
+    /// Age of the oldest sample used, ms.
+    freshness_ms: i64,
+    /// Samples used.
+    samples_used: usize,
+    /// Samples used per source.
+    per_source: &'a std::collections::BTreeMap<gleam_core::sampling::SourceId, usize>,
+    /// Milliseconds per stage: compose, SH, prefilter, light.
+    times_ms: [f64; 4],
+}
+
+/// File name of the prefiltered level of roughness `r`.
+#[must_use]
+pub fn prefiltered_name(r: f32) -> String {
+    format!("estimate-ggx-{r:.2}.exr")
+}
+
 /// Writes the latest estimate (if any) and the status; true when an estimate was written.
 fn write_outputs(peer: &Peer, opts: &RunOptions) -> Result<bool, RunError> {
     files::write_json(&opts.out.join("status.json"), &peer.status())?;
     let Some(e) = peer.latest() else { return Ok(false) };
-    let map = EquirectMap::from_cubemap(&e.estimate.composition.cubemap, opts.width);
+    match &e.output {
+        PeerOutput::Full(est) => {
+            write_map(&est.composition.cubemap, opts)?;
+            let f = EstimateFile {
+                sh: ShFile::new(&est.sh),
+                light: est.light.as_ref().map(LightJson::from),
+                quality: &est.quality,
+                at_host_ms: e.at_host_ms,
+                number: e.number,
+            };
+            files::write_json(&opts.out.join("sh.json"), &f)?;
+        }
+        PeerOutput::Planned(p) => {
+            if let Some(m) = &p.cubemap {
+                write_map(m, opts)?;
+            }
+            for (r, level) in &p.prefiltered {
+                let map = EquirectMap::from_cubemap(level, (opts.width / 2).max(16) & !1);
+                files::write_exr(&opts.out.join(prefiltered_name(*r)), map.width, map.height, &map.pixels)?;
+            }
+            let plan = opts.config.plan.as_ref().ok_or_else(|| RunError::Argument("a planned estimate without a plan".into()))?;
+            let f = PlannedFile {
+                sh: p.sh.as_ref().map(ShFile::new),
+                light: p.light.as_ref().map(LightJson::from),
+                quality: PlannedQuality {
+                    coverage: p.coverage,
+                    freshness_ms: p.oldest_ms.map_or(0, |o| e.at_host_ms.saturating_sub(o).max(0)),
+                    samples_used: p.samples_used,
+                    per_source: &p.per_source,
+                    times_ms: p.times_ms,
+                },
+                at_host_ms: e.at_host_ms,
+                number: e.number,
+                plan,
+            };
+            files::write_json(&opts.out.join("sh.json"), &f)?;
+        }
+    }
+    Ok(true)
+}
+
+/// Writes `estimate.exr` and `preview.png` from a cubemap.
+fn write_map(m: &gleam_core::cubemap::Cubemap, opts: &RunOptions) -> Result<(), RunError> {
+    let map = EquirectMap::from_cubemap(m, opts.width);
     files::write_exr(&opts.out.join("estimate.exr"), map.width, map.height, &map.pixels)?;
     files::write_png_srgb8(&opts.out.join("preview.png"), map.width, map.height, &files::preview_srgb8(&map.pixels))?;
-    let f = EstimateFile {
-        sh: ShFile::new(&e.estimate.sh),
-        light: e.estimate.light.as_ref().map(LightJson::from),
-        quality: &e.estimate.quality,
-        at_host_ms: e.at_host_ms,
-        number: e.number,
-    };
-    files::write_json(&opts.out.join("sh.json"), &f)?;
-    Ok(true)
+    Ok(())
 }

@@ -88,16 +88,16 @@ pub fn unwrap_scene(opts: &UnwrapOptions, scene: &Scene, composer: ComposerKind)
     Ok(SceneReport { plan, samples: live.len(), sample_ms, stage_ms: e.times_ms, coverage: e.coverage, sh_max_rel, outputs, not_written })
 }
 
-/// The report as text: what was computed, what was left out and why, times.
+/// A plan as text: its policy, what it computes, and what it leaves out and why.
 #[must_use]
-pub fn format_scene_report(r: &SceneReport) -> String {
+pub fn format_plan(plan: &Plan) -> String {
     use std::fmt::Write;
     let mut s = String::new();
-    let o = &r.plan.outputs;
+    let o = &plan.outputs;
     let _ = writeln!(
         s,
         "scene plan: {} samples a list, age {} ms, update every {} ms",
-        r.plan.policy.samples_per_list, r.plan.policy.max_age_ms, r.plan.policy.update_interval_ms
+        plan.policy.samples_per_list, plan.policy.max_age_ms, plan.policy.update_interval_ms
     );
     let _ = writeln!(
         s,
@@ -111,9 +111,17 @@ pub fn format_scene_report(r: &SceneReport) -> String {
         },
         if o.dominant_light { "dominant light" } else { "" }
     );
-    for why in &r.plan.omitted {
+    for why in &plan.omitted {
         let _ = writeln!(s, "left out: {why}");
     }
+    s
+}
+
+/// The report as text: what was computed, what was left out and why, times.
+#[must_use]
+pub fn format_scene_report(r: &SceneReport) -> String {
+    use std::fmt::Write;
+    let mut s = format_plan(&r.plan);
     let _ = writeln!(
         s,
         "{} samples; sampling {:.2} ms, compose {:.2} ms, SH {:.2} ms, prefilter {:.2} ms, light {:.2} ms",

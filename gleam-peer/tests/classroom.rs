@@ -28,7 +28,7 @@ fn batches_relay_within_a_target_and_never_across() {
     let id_c = c.status().peer_id.expect("c has an id");
     assert!(!a.samples_per_source().contains_key(&id_c));
     // The composed estimate of a uses b's samples.
-    assert!(wait(Duration::from_secs(5), || a.latest().is_some_and(|e| e.estimate.quality.per_source.contains_key(&id_b))));
+    assert!(wait(Duration::from_secs(5), || a.latest().is_some_and(|e| e.per_source().contains_key(&id_b))));
     // Roster: a knows b and c by name.
     let roster = a.status().roster;
     assert_eq!(roster.get(&id_b).map(String::as_str), Some("bo"), "{roster:?}");
@@ -59,7 +59,7 @@ fn peers_reconnect_after_a_host_restart() {
     host.stop();
     assert!(wait(Duration::from_secs(10), || !a.status().connected), "a notices the host is gone");
     // Without a host, a keeps composing from its own samples.
-    assert!(wait_feeding(&[(&a, &fa)], Duration::from_secs(5), || a.latest().is_some_and(|e| e.estimate.quality.samples_used > 0)));
+    assert!(wait_feeding(&[(&a, &fa)], Duration::from_secs(5), || a.latest().is_some_and(|e| e.samples_used() > 0)));
     // Same port, same state directory: same fingerprint, so the pins hold.
     let host = start_host(dir.path(), addr, |_| {});
     assert!(

@@ -206,3 +206,52 @@ fn run_without_loop_stops_at_the_end_of_the_recording() {
     assert_eq!(j["frames"].as_u64(), Some(8), "every frame once: {s}");
     assert!(start.elapsed() < std::time::Duration::from_secs(20), "it ended by itself");
 }
+
+#[test]
+fn run_with_a_scene_computes_and_writes_only_what_it_needs() {
+    let t = tempfile::tempdir().expect("tempdir");
+    let host = start_host(&t.path().join("host"), localhost(), |_| {});
+    let rec = t.path().join("r");
+    record(&rec, "0", &[]);
+    let run = |scene_json: &str, out: &str| {
+        let scene = t.path().join(format!("{out}.json"));
+        std::fs::write(&scene, scene_json).expect("write scene");
+        let o = bin()
+            .args(["run", "--room", ROOM, "--secret", &host.secret, "--host", &host.addr.to_string(), "--fingerprint", &host.fingerprint])
+            .args(["--duration", "1.5", "--loop", "--write-interval-ms", "100", "--scene"])
+            .arg(&scene)
+            .arg("--replay")
+            .arg(&rec)
+            .arg("--out")
+            .arg(t.path().join(out))
+            .output()
+            .expect("runs");
+        (text(&o), o.status.success())
+    };
+    // All matte: SH only, fitted from the samples; no cubemap, no map file.
+    let (s, ok) = run(r#"{"materials": [{"name": "plaster", "roughness": 0.9}], "lighting": "dynamic"}"#, "matte");
+    assert!(ok, "{s}");
+    assert!(s.contains("left out: cubemap") && s.contains("not written (the scene does not need it): estimate.exr"), "{s}");
+    let dir = t.path().join("matte");
+    assert!(!dir.join("estimate.exr").exists() && !dir.join("preview.png").exists(), "no cubemap composed, none written");
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sh.json")).expect("sh.json")).expect("json");
+    let c = j["coefficients"].as_array().expect("coefficients");
+    assert_eq!(c.len(), 9);
+    // The ball is lit: the constant term is positive and every value finite.
+    assert!(c[0].as_array().is_some_and(|rgb| rgb.iter().all(|v| v.as_f64().is_some_and(|x| x > 0.0 && x.is_finite()))), "{j}");
+    assert!(j["quality"]["coverage"].is_null() && j["quality"]["samples_used"].as_u64().is_some_and(|n| n > 0), "{j}");
+    assert_eq!(j["plan"]["outputs"]["cubemap_res"], serde_json::Value::Null);
+    // Glossy steel: a cubemap and GGX levels at the scene's roughness only.
+    let (s, ok) = run(r#"{"materials": [{"name": "steel", "roughness": [0.3, 0.4], "metalness": 1}], "lighting": "dynamic"}"#, "glossy");
+    assert!(ok, "{s}");
+    let dir = t.path().join("glossy");
+    for f in ["estimate.exr", "estimate-ggx-0.30.exr", "estimate-ggx-0.40.exr", "sh.json"] {
+        assert!(dir.join(f).exists(), "{f} missing: {s}");
+    }
+    assert!(!dir.join("estimate-ggx-0.50.exr").exists(), "no level outside the scene's range");
+    let (m, _) = gleam_peer::files::read_env_map(&dir.join("estimate-ggx-0.30.exr")).expect("reads back");
+    assert!(m.pixels.iter().all(|p| p.is_finite() && p.min_element() >= 0.0));
+    // A bad scene file is refused before anything starts, naming file and field.
+    let (s, ok) = run(r#"{"materials": [{"name": "x", "roughness": -1}], "lighting": "static"}"#, "bad");
+    assert!(!ok && s.contains("bad.json") && s.contains("materials[0].roughness") && !s.contains("panicked"), "{s}");
+}

@@ -376,11 +376,12 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
             let truth = if lamp_on { truth_on } else { truth_off.as_ref().unwrap_or(truth_on) };
             for (k, p) in peers.iter().enumerate() {
                 let Some(e) = p.as_ref().and_then(|p| p.latest()) else { continue };
+                let Some(full) = e.full() else { continue };
                 if e.number != last_scored[k] {
                     last_scored[k] = e.number;
                     compose_ms[k].0 += e.compose_ms;
                     compose_ms[k].1 += 1;
-                    let m = truth.evaluate_cubemap(&e.estimate.composition.cubemap);
+                    let m = truth.evaluate_cubemap(&full.composition.cubemap);
                     series[k].push((t0.elapsed().as_secs_f64() * 1e3, m.log_rmse as f64));
                 }
             }
@@ -424,18 +425,20 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
     for (k, snap) in snaps.into_iter().enumerate() {
         let name = format!("student-{k}");
         let Some((st, latest, mut e2e)) = snap else { continue };
+        // The harness runs peers without a scene plan: every estimate is full.
+        let latest = latest.as_ref().and_then(|e| e.full());
         let e2e = gleam_peer::replay::percentile(&mut e2e, 0.5).zip(gleam_peer::replay::percentile(&mut e2e, 0.99));
         let recovery = recovery_times(&series[k], &events, duration_ms);
         let est_count = st.estimates.max(1);
         reports.push(PeerReport {
             name: name.clone(),
             peer_id: st.peer_id,
-            error: latest.as_ref().map(|e| truth.evaluate_cubemap(&e.estimate.composition.cubemap)),
-            coverage: latest.as_ref().map_or(0.0, |e| e.estimate.quality.coverage),
-            freshness_ms: latest.as_ref().map_or(0, |e| e.estimate.quality.freshness_ms),
+            error: latest.map(|e| truth.evaluate_cubemap(&e.composition.cubemap)),
+            coverage: latest.map_or(0.0, |e| e.quality.coverage),
+            freshness_ms: latest.map_or(0, |e| e.quality.freshness_ms),
             update_interval_ms: duration_ms / est_count as f64,
             compose_ms: if compose_ms[k].1 > 0 { compose_ms[k].0 / compose_ms[k].1 as f64 } else { f64::NAN },
-            samples_by_source: latest.as_ref().map(|e| e.estimate.quality.per_source.clone()).unwrap_or_default(),
+            samples_by_source: latest.map(|e| e.quality.per_source.clone()).unwrap_or_default(),
             e2e_latency_ms: e2e,
             bytes_out: st.bytes_sent,
             bytes_in: st.bytes_received,
@@ -447,9 +450,9 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
                 series[k].iter().map(|(_, e)| e).sum::<f64>() / series[k].len() as f64
             },
         });
-        if let (Some(dir), Some(e)) = (&cfg.out, &latest) {
+        if let (Some(dir), Some(e)) = (&cfg.out, latest) {
             std::fs::create_dir_all(dir).with_context(|| format!("{}", dir.display()))?;
-            let map = EquirectMap::from_cubemap(&e.estimate.composition.cubemap, 512);
+            let map = EquirectMap::from_cubemap(&e.composition.cubemap, 512);
             gleam_peer::files::write_exr(&dir.join(format!("{name}.exr")), map.width, map.height, &map.pixels)?;
             gleam_peer::files::write_png_srgb8(
                 &dir.join(format!("{name}.png")),

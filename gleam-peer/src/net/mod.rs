@@ -24,6 +24,7 @@ use gleam_core::compose::ComposerKind;
 use gleam_core::estimate::{Estimate, Estimator};
 use gleam_core::policy::Policy;
 use gleam_core::sampling::{sample_view, SamplingError, SamplingOptions, SamplingStats, SourceId};
+use gleam_core::scene::{Plan, PlanEstimate, Planner};
 use gleam_core::store::{Batch, SampleStore, StoreStats};
 use gleam_core::view::{RgbImage, ViewMeta};
 use serde::Serialize;
@@ -56,6 +57,9 @@ pub struct PeerConfig {
     pub policy: Policy,
     /// The composer.
     pub composer: ComposerKind,
+    /// A scene's plan ([`Plan::for_scene`]): when set, the peer computes only
+    /// the plan's outputs and the plan's policy replaces `policy`.
+    pub plan: Option<Plan>,
     /// How to find the host.
     pub discovery: Arc<dyn Discovery>,
     /// Whom to trust.
@@ -81,6 +85,7 @@ impl PeerConfig {
             target: target.into(),
             policy: Policy::custom(4000, 200, 128),
             composer: ComposerKind::Fast,
+            plan: None,
             discovery,
             trust,
             device_clock_offset_ms: 0,
@@ -90,17 +95,55 @@ impl PeerConfig {
     }
 }
 
+/// What one composition produced.
+#[derive(Debug)]
+pub enum PeerOutput {
+    /// The full pipeline (no scene): cubemap, SH, dominant light, quality factors.
+    Full(Estimate),
+    /// A scene's plan: only the outputs the scene needs.
+    Planned(PlanEstimate),
+}
+
 /// One published estimate.
 #[derive(Debug)]
 pub struct PeerEstimate {
-    /// The estimate (cubemap, SH, dominant light, quality factors).
-    pub estimate: Estimate,
+    /// What was composed.
+    pub output: PeerOutput,
     /// Host-clock time it was composed for, ms.
     pub at_host_ms: i64,
     /// 1 for the first estimate, +1 each.
     pub number: u64,
     /// Composition wall time, ms.
     pub compose_ms: f64,
+}
+
+impl PeerEstimate {
+    /// The full estimate, when the peer runs without a scene plan.
+    #[must_use]
+    pub fn full(&self) -> Option<&Estimate> {
+        match &self.output {
+            PeerOutput::Full(e) => Some(e),
+            PeerOutput::Planned(_) => None,
+        }
+    }
+
+    /// Samples composed per source.
+    #[must_use]
+    pub fn per_source(&self) -> &BTreeMap<SourceId, usize> {
+        match &self.output {
+            PeerOutput::Full(e) => &e.quality.per_source,
+            PeerOutput::Planned(p) => &p.per_source,
+        }
+    }
+
+    /// Samples composed.
+    #[must_use]
+    pub fn samples_used(&self) -> usize {
+        match &self.output {
+            PeerOutput::Full(e) => e.quality.samples_used,
+            PeerOutput::Planned(p) => p.samples_used,
+        }
+    }
 }
 
 /// What a peer has done and seen.
@@ -279,7 +322,10 @@ pub enum StartError {
 
 impl Peer {
     /// Starts the compose and network threads.
-    pub fn start(config: PeerConfig) -> Result<Peer, StartError> {
+    pub fn start(mut config: PeerConfig) -> Result<Peer, StartError> {
+        if let Some(plan) = &config.plan {
+            config.policy = plan.policy;
+        }
         config.policy.validate()?;
         for (what, v) in [("name", &config.name), ("room", &config.room), ("target", &config.target)] {
             if v.is_empty() || v.len() > gleam_proto::msg::MAX_NAME_BYTES {
@@ -303,7 +349,11 @@ impl Peer {
         let compose = {
             let shared = shared.clone();
             let kind = config.composer;
-            std::thread::Builder::new().name("gleam-compose".into()).spawn(move || compose_loop(shared, policy, kind))?
+            let composer = match config.plan.clone() {
+                Some(plan) => ComposeJob::Planned(Planner::new(plan, kind)),
+                None => ComposeJob::Full(Estimator::new(policy, kind)),
+            };
+            std::thread::Builder::new().name("gleam-compose".into()).spawn(move || compose_loop(shared, policy, composer))?
         };
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
         let net = {
@@ -433,9 +483,16 @@ impl Drop for Peer {
     }
 }
 
+/// What the compose thread runs.
+enum ComposeJob {
+    /// The whole pipeline.
+    Full(Estimator),
+    /// Only a scene's outputs.
+    Planned(Planner),
+}
+
 /// The auxiliary thread: every update interval, age the store and compose.
-fn compose_loop(shared: Arc<Shared>, policy: Policy, kind: ComposerKind) {
-    let mut estimator = Estimator::new(policy, kind);
+fn compose_loop(shared: Arc<Shared>, policy: Policy, mut composer: ComposeJob) {
     let mut clock = InstantClock::new();
     let mut buf = Vec::new();
     let interval = Duration::from_millis(policy.update_interval_ms.max(1));
@@ -467,8 +524,12 @@ fn compose_loop(shared: Arc<Shared>, policy: Policy, kind: ComposerKind) {
             continue;
         }
         let t0 = Instant::now();
-        match estimator.estimate(&buf, now, &mut clock) {
-            Ok(estimate) => {
+        let result = match &mut composer {
+            ComposeJob::Full(e) => e.estimate(&buf, now, &mut clock).map(PeerOutput::Full),
+            ComposeJob::Planned(p) => p.estimate(&buf, &mut clock).map(PeerOutput::Planned),
+        };
+        match result {
+            Ok(output) => {
                 let done = shared.host_now_ms();
                 let mut fresh: BTreeMap<SourceId, i64> = BTreeMap::new();
                 for smp in buf.iter().filter(|s| s.source != SELF_SOURCE) {
@@ -488,7 +549,7 @@ fn compose_loop(shared: Arc<Shared>, policy: Policy, kind: ComposerKind) {
                     }
                 }
                 number += 1;
-                let e = PeerEstimate { estimate, at_host_ms: now, number, compose_ms: t0.elapsed().as_secs_f64() * 1e3 };
+                let e = PeerEstimate { output, at_host_ms: now, number, compose_ms: t0.elapsed().as_secs_f64() * 1e3 };
                 *lock(&shared.latest) = Some(Arc::new(e));
                 lock(&shared.status).estimates += 1;
             }
