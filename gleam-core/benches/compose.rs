@@ -9,10 +9,11 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::clock::NoClock;
-use gleam_core::compose::{ComposerKind, Composition};
+use gleam_core::compose::reference::{NearestFill, ReferenceComposer};
+use gleam_core::compose::{Composer, ComposerKind, Composition};
 use gleam_core::glam::{DVec3, Vec3};
 use gleam_core::policy::{Policy, PRESETS};
-use gleam_core::sampling::{sample_view, Sample, SamplingOptions};
+use gleam_core::sampling::{sample_view, Sample};
 use gleam_core::sphere::EquirectMap;
 use gleam_core::view::ViewMeta;
 use std::hint::black_box;
@@ -31,7 +32,7 @@ fn samples_for(policy: &Policy, env: &EquirectMap) -> Vec<Sample> {
     for v in 0..views {
         let meta = ViewMeta::looking_at_probe(1280, 720, 60.0, DVec3::ZERO, 0.03, 120.0 * v as f64, 20.0, 0.35);
         let cap = capture(env, &meta, &CaptureOptions { supersample: 2, ..CaptureOptions::default() });
-        let opts = SamplingOptions { budget: policy.samples_per_list, order: policy.order, reliability: policy.reliability, source: v };
+        let opts = policy.sampling(v);
         let (s, _) = sample_view(&cap.image, &meta, &opts).expect("sizes match");
         out.extend(s);
     }
@@ -63,6 +64,28 @@ fn bench(c: &mut Criterion) {
         }
     }
     group.finish();
+
+    // What the numerics suite's fix of the reference fill costs: the fill
+    // that averages equally near samples against the old first-nearest rule,
+    // same samples, same run.
+    let mut fill = c.benchmark_group("reference-fill");
+    fill.sample_size(10);
+    for name in ["SV", "MV5"] {
+        let policy = Policy::preset(name).expect("preset");
+        let samples = samples_for(&policy, &env);
+        let params = policy.compose_params();
+        for (label, rule) in [("first-nearest (before)", NearestFill::FirstNearest), ("average-ties (now)", NearestFill::AverageTies)] {
+            let mut composer = ReferenceComposer::with_fill(rule);
+            let mut out = Composition::empty();
+            fill.bench_with_input(BenchmarkId::new(label, name), &samples, |b, s| {
+                b.iter(|| {
+                    composer.compose_into(black_box(s), &params, &mut NoClock, &mut out).expect("compose");
+                    black_box(&out);
+                })
+            });
+        }
+    }
+    fill.finish();
 
     // The SH stage of an estimate at the SV resolution (128 px faces): the
     // projection it always did, beside the conditioning report added by the

@@ -12,7 +12,7 @@
 
 use crate::compose::{ComposeParams, MAX_FACE_RES};
 use crate::reliability::Reliability;
-use crate::sampling::SampleOrder;
+use crate::sampling::{SampleOrder, SamplingOptions, SourceId};
 use crate::store::StoreConfig;
 use serde::{Deserialize, Serialize};
 
@@ -82,6 +82,12 @@ impl Policy {
             capacity: 1 << 20,
             update_interval_ms: 33,
         }
+    }
+
+    /// The sampling options of a frame from `source` under this policy.
+    #[must_use]
+    pub fn sampling(&self, source: SourceId) -> SamplingOptions {
+        SamplingOptions { budget: self.samples_per_list, order: self.order, reliability: self.reliability, source }
     }
 
     /// The named preset (case-insensitive).

@@ -123,6 +123,28 @@ fn many_coincident_samples_average_by_weight() {
 }
 
 #[test]
+fn the_old_first_nearest_fill_depended_on_order_and_the_fix_does_not() {
+    use gleam_core::compose::reference::{NearestFill, ReferenceComposer};
+    use gleam_core::compose::Composer;
+    // Two coincident samples, different radiance: the fill of every texel
+    // far from them sees a tie.
+    let d = Vec3::new(0.3, 0.5, 0.8).normalize();
+    let ab = vec![sample(d, Vec3::splat(1.0)), sample(d, Vec3::splat(3.0))];
+    let ba: Vec<Sample> = ab.iter().rev().cloned().collect();
+    let far = |c: &mut ReferenceComposer, s: &[Sample]| {
+        let out = c.compose(s, &P, &mut NoClock).expect("composes");
+        let k = out.reached.iter().position(|r| !r).expect("some texel is filled");
+        out.cubemap.texels[k].x
+    };
+    let mut old = ReferenceComposer::with_fill(NearestFill::FirstNearest);
+    let (x, y) = (far(&mut old, &ab), far(&mut old, &ba));
+    assert!((x - y).abs() > 1.0, "the old rule took whichever came first: {x} vs {y}");
+    let mut now = ReferenceComposer::default();
+    let (x, y) = (far(&mut now, &ab), far(&mut now, &ba));
+    assert!((x - 2.0).abs() < 1e-5 && (y - 2.0).abs() < 1e-5, "the fix averages the tie: {x}, {y}");
+}
+
+#[test]
 fn samples_on_cube_edges_seams_and_corners_compose_finitely() {
     let mut dirs = Vec::new();
     for x in [-1.0f32, 0.0, 1.0] {

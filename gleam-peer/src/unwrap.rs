@@ -8,7 +8,7 @@ use gleam_core::estimate::{Estimate, Estimator, Quality};
 use gleam_core::light::DominantLight;
 use gleam_core::metrics::{ErrorMetrics, GroundTruth, GroundTruthError, COMPARISON_WIDTH};
 use gleam_core::policy::{Policy, PolicyError};
-use gleam_core::sampling::{sample_view, Sample, SampleOrder, SamplingError, SamplingOptions, SamplingStats};
+use gleam_core::sampling::{sample_view, Sample, SampleOrder, SamplingError, SamplingStats};
 use gleam_core::sh::Sh9;
 use gleam_core::sphere::EquirectMap;
 use gleam_core::store::{Batch, SampleStore, StoreStats};
@@ -149,8 +149,7 @@ pub fn sample_views(views: &[LoadedView], policy: &Policy) -> Result<SampledView
     let mut store = SampleStore::new(policy.store_config());
     let mut stats = Vec::new();
     for (index, v) in views.iter().enumerate() {
-        let opts =
-            SamplingOptions { budget: policy.samples_per_list, order: policy.order, reliability: policy.reliability, source: index as u32 };
+        let opts = policy.sampling(index as u32);
         let (samples, st) = sample_view(&v.image, &v.meta, &opts).map_err(|source| UnwrapError::Sampling { index, source })?;
         stats.push(st);
         let batch = Batch { source: index as u32, timestamp_ms: v.meta.timestamp_ms, samples };

@@ -21,7 +21,7 @@ use gleam_core::estimate::Estimator;
 use gleam_core::metrics::{GroundTruth, COMPARISON_WIDTH};
 use gleam_core::policy::Policy;
 use gleam_core::prefilter::{mip_chain, prefilter_level};
-use gleam_core::sampling::{sample_view, Sample, SamplingOptions};
+use gleam_core::sampling::{sample_view, Sample};
 use gleam_core::scene::{Plan, Planner, Scene, PREFILTER_SAMPLES};
 use gleam_core::sphere::EquirectMap;
 use serde::Serialize;
@@ -84,16 +84,22 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn samples_for(env: &EquirectMap, policy: &Policy) -> Vec<Sample> {
     let frames = ((policy.max_age_ms as f64 / 33.3).ceil() as usize).clamp(1, 10);
-    let mut out = Vec::new();
+    let mut views = Vec::new();
     for k in 0..4 {
         let vp = viewpoint(k, 4, (320, 240));
         let cap = capture(env, &vp.meta(), &CaptureOptions { supersample: 2, ..CaptureOptions::default() });
-        let opts =
-            SamplingOptions { budget: policy.samples_per_list, order: policy.order, reliability: policy.reliability, source: k as u32 };
+        let opts = policy.sampling(k as u32);
         if let Ok((s, _)) = sample_view(&cap.image, &cap.meta, &opts) {
-            for _ in 0..frames {
-                out.extend_from_slice(&s);
-            }
+            views.push(s);
+        }
+    }
+    // Frames arrive interleaved in time, as in a room: frame f of every
+    // device before frame f + 1 of any (so a store that keeps the newest
+    // keeps some of every device).
+    let mut out = Vec::new();
+    for _ in 0..frames {
+        for s in &views {
+            out.extend_from_slice(s);
         }
     }
     out

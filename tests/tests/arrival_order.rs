@@ -5,7 +5,7 @@ use gleam_core::clock::NoClock;
 use gleam_core::compose::ComposerKind;
 use gleam_core::estimate::Estimator;
 use gleam_core::policy::Policy;
-use gleam_core::sampling::{sample_view, SamplingOptions};
+use gleam_core::sampling::sample_view;
 use gleam_core::store::{Batch, SampleStore};
 use gleam_sim::classroom::viewpoint;
 
@@ -18,12 +18,7 @@ fn batch_arrival_order_does_not_change_the_map() {
         let vp = viewpoint(k, 4, (240, 180));
         let c = capture(&env, &vp.meta(), &CaptureOptions { supersample: 1, ..CaptureOptions::default() });
         for t in 0..3 {
-            let opts = SamplingOptions {
-                budget: policy.samples_per_list,
-                order: policy.order,
-                reliability: policy.reliability,
-                source: k as u32 + 1,
-            };
+            let opts = policy.sampling(k as u32 + 1);
             let (mut s, _) = sample_view(&c.image, &c.meta, &opts).expect("samples");
             let ts = 100 * t as i64 + k as i64;
             for x in &mut s {

@@ -19,11 +19,35 @@ use crate::sampling::Sample;
 use crate::store::sample_is_valid;
 use glam::{Vec3, Vec4};
 
+/// How the reference composer fills a texel no sample reached.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum NearestFill {
+    /// The nearest samples, averaged with the splat's weights `r_i s_i` when
+    /// several are equally near: independent of sample order (the default).
+    #[default]
+    AverageTies,
+    /// The first of the nearest samples in input order: the rule before the
+    /// numerics suite found that it makes the map depend on arrival order.
+    /// Kept only so that the compose benchmark can measure what the fix
+    /// costs in the same run (`docs/numerics.md`); do not use it otherwise.
+    FirstNearest,
+}
+
 /// The plain composer. Holds only the per-resolution tables.
 #[derive(Debug, Default)]
 pub struct ReferenceComposer {
     /// Texel directions and solid angles for the last resolution used.
     geometry: Option<CubeGeometry>,
+    /// The fill rule ([`NearestFill::AverageTies`] unless a benchmark asks).
+    fill: NearestFill,
+}
+
+impl ReferenceComposer {
+    /// A reference composer with the given fill rule.
+    #[must_use]
+    pub fn with_fill(fill: NearestFill) -> ReferenceComposer {
+        ReferenceComposer { geometry: None, fill }
+    }
 }
 
 impl Composer for ReferenceComposer {
@@ -80,6 +104,18 @@ impl Composer for ReferenceComposer {
             }
             let d = geo.dirs[k];
             let mut best = f32::NEG_INFINITY;
+            if self.fill == NearestFill::FirstNearest {
+                let mut pick = None;
+                for s in &valid {
+                    let c = d.dot(s.dir);
+                    if c > best {
+                        best = c;
+                        pick = Some(s);
+                    }
+                }
+                texels[k] = pick.map_or(Vec3::ZERO, |s| s.radiance);
+                continue;
+            }
             let mut sum = glam::DVec4::ZERO;
             for s in &valid {
                 let c = d.dot(s.dir);

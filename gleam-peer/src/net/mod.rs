@@ -23,7 +23,7 @@ use discovery::Discovery;
 use gleam_core::compose::ComposerKind;
 use gleam_core::estimate::{Estimate, Estimator};
 use gleam_core::policy::Policy;
-use gleam_core::sampling::{sample_view, SamplingError, SamplingOptions, SamplingStats, SourceId};
+use gleam_core::sampling::{sample_view, SamplingError, SamplingStats, SourceId};
 use gleam_core::scene::{Plan, PlanEstimate, Planner};
 use gleam_core::store::{Batch, SampleStore, StoreStats};
 use gleam_core::view::{RgbImage, ViewMeta};
@@ -369,12 +369,7 @@ impl Peer {
     /// Its capture time is now, in the host clock; the frame's own
     /// `timestamp_ms` is not used.
     pub fn submit_frame(&self, image: &RgbImage, meta: &ViewMeta) -> Result<SubmitReport, SubmitError> {
-        let opts = SamplingOptions {
-            budget: self.policy.samples_per_list,
-            order: self.policy.order,
-            reliability: self.policy.reliability,
-            source: SELF_SOURCE,
-        };
+        let opts = self.policy.sampling(SELF_SOURCE);
         let (mut samples, sampling) = sample_view(image, meta, &opts)?;
         let now = self.shared.host_now_ms();
         for s in &mut samples {
