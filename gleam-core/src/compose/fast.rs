@@ -82,10 +82,13 @@ pub struct FastComposer {
     reached_list: Vec<u32>,
     /// Pyramid levels above the finest (index 0 is the first coarser one).
     levels: Vec<Level>,
-    /// The valid samples placed on the cube, sorted by texel so the splat
-    /// walks the accumulator in memory order (sampling orders such as the
-    /// stratified one are deliberately incoherent in space).
-    order: Vec<(u32, u32, Placed)>,
+    /// The valid samples placed on the cube, in input order.
+    placed: Vec<(u32, Placed)>,
+    /// `texel << 32 | index into placed`, sorted, so the splat walks the
+    /// accumulator in memory order (sampling orders such as the stratified
+    /// one are deliberately incoherent in space). Plain integers sort several
+    /// times faster than the placed records.
+    order: Vec<u64>,
     /// For each finest texel, its parent's index in level 1 (no divisions in
     /// the hot loop).
     parent: Vec<u32>,
@@ -134,6 +137,23 @@ fn floor_small(x: f32) -> i32 {
     (x + 4096.0) as i32 - 4096
 }
 
+/// Sets bits `k0..=k1` of `bits`.
+#[inline]
+fn mark_run(bits: &mut [u64], k0: usize, k1: usize) {
+    let (w0, w1) = (k0 >> 6, k1 >> 6);
+    let lo = u64::MAX << (k0 & 63);
+    let hi = u64::MAX >> (63 - (k1 & 63));
+    if w0 == w1 {
+        bits[w0] |= lo & hi;
+    } else {
+        bits[w0] |= lo;
+        for w in &mut bits[w0 + 1..w1] {
+            *w = u64::MAX;
+        }
+        bits[w1] |= hi;
+    }
+}
+
 impl Splat<'_> {
     /// Adds sample `s` (weight factor `wscale`) to the texels of `face` within
     /// Manhattan distance `radius` of `(px, py)` (texel units; may lie off the
@@ -175,9 +195,13 @@ impl Splat<'_> {
                     self.exact.push((k as u32, r, s.radiance));
                     continue;
                 }
-                self.touched[k >> 6] |= 1 << (k & 63);
                 self.acc[k] += u * f64::from(r / d);
             }
+            // Mark the row's run of texels touched, a word at a time (a bit
+            // per texel would chain a read-modify-write through one word).
+            // An exact hit's texel is marked too: the resolve overrides it.
+            let (k0, k1) = (row + i0 as usize, row + i1 as usize);
+            mark_run(self.touched, k0, k1);
         }
     }
 }
@@ -198,18 +222,21 @@ impl Composer for FastComposer {
         let half = res as f32 * 0.5;
         self.exact.clear();
         self.order.clear();
+        self.placed.clear();
         for (idx, s) in samples.iter().enumerate() {
             if !sample_is_valid(s) {
                 continue;
             }
             if let Some(p) = place(s.dir, res) {
                 let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
-                self.order.push((key as u32, idx as u32, p));
+                self.order.push(((key as u64) << 32) | self.placed.len() as u64);
+                self.placed.push((idx as u32, p));
             }
         }
-        self.order.sort_unstable_by_key(|&(key, idx, _)| (key, idx));
+        self.order.sort_unstable();
         let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact };
-        for &(_, idx, p) in &self.order {
+        for &o in &self.order {
+            let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
             let s = &samples[idx as usize];
             let radius = params.radius;
             let wscale = sharpness_weight(s, res, params);
@@ -247,7 +274,9 @@ impl Composer for FastComposer {
                 let a = std::mem::take(&mut self.acc[k]);
                 out.reached[k] = true;
                 self.reached_list.push(k as u32);
-                self.resolved.push((a.truncate() * (1.0 / a.w)).as_vec3());
+                // w = 0 only for a texel marked with its row but reached by
+                // exact hits alone: the exact pass below sets its value.
+                self.resolved.push(if a.w > 0.0 { (a.truncate() * (1.0 / a.w)).as_vec3() } else { Vec3::ZERO });
             }
         }
         if !self.exact.is_empty() {
@@ -279,7 +308,7 @@ impl Composer for FastComposer {
 
         out.cubemap.res = res;
         out.cubemap.texels.resize(n, Vec3::ZERO);
-        self.fill(&mut out.cubemap.texels, &out.reached, res);
+        self.fill(&mut out.cubemap.texels, res);
         for (&k, &v) in self.reached_list.iter().zip(&self.resolved) {
             out.cubemap.texels[k as usize] = v;
         }
@@ -304,13 +333,14 @@ fn pull(fine: &Level, coarse: &mut Level) {
                 for fj in 2 * j..(2 * j + 2).min(fr) {
                     for fi in 2 * i..(2 * i + 2).min(fr) {
                         let k = (f * fr + fj) * fr + fi;
+                        // Selects, not branches: which child is seeded and
+                        // which is nearest are unpredictable.
                         let sd = fine.seed[k];
-                        if sd != Vec3::ZERO {
-                            let score = d.dot(sd);
-                            if score > best {
-                                (best, seed, value) = (score, sd, fine.value[k]);
-                            }
-                        }
+                        let score = if sd == Vec3::ZERO { f32::NEG_INFINITY } else { d.dot(sd) };
+                        let b = score > best;
+                        best = if b { score } else { best };
+                        seed = if b { sd } else { seed };
+                        value = if b { fine.value[k] } else { value };
                     }
                 }
                 coarse.seed[c] = seed;
@@ -334,11 +364,10 @@ fn best_of_parents(coarse: &Level, f: usize, i: usize, j: usize, d: Vec3) -> (Ve
     let mut out = (Vec3::ZERO, Vec3::ZERO);
     for k in [base + pj * cr + pi, base + pj * cr + qi, base + qj * cr + pi, base + qj * cr + qi] {
         let sd = coarse.seed[k];
-        let score = d.dot(sd);
-        if sd != Vec3::ZERO && score > best {
-            best = score;
-            out = (coarse.value[k], sd);
-        }
+        let score = if sd == Vec3::ZERO { f32::NEG_INFINITY } else { d.dot(sd) };
+        let b = score > best;
+        best = if b { score } else { best };
+        out = if b { (coarse.value[k], sd) } else { out };
     }
     out
 }
@@ -399,9 +428,9 @@ fn push(fine: &mut Level, coarse: &Level) {
 }
 
 impl FastComposer {
-    /// Writes every texel not reached (per `reached`) from a pyramid of
-    /// nearest seeds built on the reached texels, which the caller writes.
-    fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize) {
+    /// Writes every texel from a pyramid of nearest seeds built on the
+    /// reached texels; the caller then writes the reached texels over it.
+    fn fill(&mut self, texels: &mut [Vec3], res: usize) {
         let Some(geo) = self.geometry.as_ref() else { return };
         if self.levels.is_empty() {
             // The finest level is the top: nearest fill directly.
@@ -423,10 +452,11 @@ impl FastComposer {
                 let c = self.parent[k as usize] as usize;
                 let d = geo.dirs[k as usize];
                 let cur = l1.seed[c];
-                if cur == Vec3::ZERO || l1.dirs[c].dot(d) > l1.dirs[c].dot(cur) {
-                    l1.seed[c] = d;
-                    l1.value[c] = v;
-                }
+                // Without a branch (which child wins is unpredictable): an
+                // empty seed is zero, so any unit direction scores higher.
+                let better = l1.dirs[c].dot(d) > l1.dirs[c].dot(cur) || cur == Vec3::ZERO;
+                l1.seed[c] = if better { d } else { cur };
+                l1.value[c] = if better { v } else { l1.value[c] };
             }
         }
         for l in 1..levels.len() {
@@ -440,18 +470,23 @@ impl FastComposer {
             let (lo, hi) = levels.split_at_mut(l + 1);
             push(&mut lo[l], &hi[0]);
         }
-        // The finest level: every empty texel takes its parent's seed value (a
-        // streaming copy: the parent's seed is within one parent texel of the
-        // nearest, and a search here would cost more than the whole splat).
+        // The finest level: every texel takes its parent's seed value (a
+        // streaming copy without a branch: the parent's seed is within one
+        // parent texel of the nearest, and a search here would cost more than
+        // the whole splat). The caller then writes the reached texels over it.
         let l1 = &levels[0];
         let cr = l1.res;
         for f in 0..6 {
             for j in 0..res {
                 let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
                 let row = &mut texels[(f * res + j) * res..][..res];
-                let rrow = &reached[(f * res + j) * res..][..res];
-                for (i, (t, &r)) in row.iter_mut().zip(rrow).enumerate() {
-                    if !r {
+                if res == 2 * cr {
+                    for (pair, &p) in row.chunks_exact_mut(2).zip(prow) {
+                        pair[0] = p;
+                        pair[1] = p;
+                    }
+                } else {
+                    for (i, t) in row.iter_mut().enumerate() {
                         *t = prow[(i / 2).min(cr - 1)];
                     }
                 }
