@@ -84,6 +84,26 @@ pub struct GroundTruth {
     true_irr: Vec<f32>,
     /// The SH directions.
     sh_dirs: Vec<Vec3>,
+    /// The direction of each pixel centre of `map`, row by row: computed
+    /// once, so that scoring an estimate (done many times a second by the
+    /// harness) does no trigonometry.
+    pixel_dirs: Vec<Vec3>,
+    /// Per cubemap resolution seen, how its texels reduce to the comparison
+    /// cells (built on first use; shared by clones, which hold the same map).
+    reduce_tables: std::sync::Arc<std::sync::Mutex<Vec<std::sync::Arc<ReduceTable>>>>,
+}
+
+/// How a cubemap of one resolution reduces to the comparison cells: for each
+/// cell, the texels that are nearest to some pixel of the true map inside
+/// it, each with the summed solid angle `Σ Ω_p` of those pixels.
+#[derive(Debug)]
+struct ReduceTable {
+    /// Face resolution.
+    res: usize,
+    /// `cells[c]..cells[c + 1]` index `entries` for cell `c`.
+    cells: Vec<usize>,
+    /// (texel, weight); texel `u32::MAX` stands for a pixel with no texel (zero radiance).
+    entries: Vec<(u32, f64)>,
 }
 
 impl GroundTruth {
@@ -107,7 +127,8 @@ impl GroundTruth {
         reduced.for_each_texel(&mut |d, o, c| cells.push((d, o * luminance(c))));
         let true_irr =
             sh_dirs.iter().map(|&n| cells.iter().map(|&(d, w)| f64::from(w) * f64::from(n.dot(d).max(0.0))).sum::<f64>() as f32).collect();
-        Ok(GroundTruth { map, reduced, sh, light, sh_irr, true_irr, sh_dirs })
+        let pixel_dirs = EquirectMap::from_fn(map.width, map.height, |d| d).pixels;
+        Ok(GroundTruth { map, reduced, sh, light, sh_irr, true_irr, sh_dirs, pixel_dirs, reduce_tables: Default::default() })
     }
 
     /// Errors of an estimated cubemap.
@@ -115,11 +136,89 @@ impl GroundTruth {
     pub fn evaluate_cubemap(&self, est: &Cubemap) -> ErrorMetrics {
         let geo = CubeGeometry::new(est.res);
         let view = CubeView { map: est, geometry: &geo };
-        let resampled = EquirectMap::from_fn(self.map.width, self.map.height, |d| est.sample_nearest(d));
-        let reduced = resampled
-            .area_average(self.reduced.width, self.reduced.height)
-            .unwrap_or_else(|| EquirectMap::filled(self.reduced.width, self.reduced.height, Vec3::ZERO));
-        self.evaluate_parts(&reduced, &Sh9::project(&view), dominant_light(&view))
+        self.evaluate_parts(&self.reduce_cubemap(est), &Sh9::project(&view), dominant_light(&view))
+    }
+
+    /// Errors of an estimate whose SH and dominant light are already known
+    /// (an [`crate::estimate::Estimate`] has them, projected from the same
+    /// cubemap as [`GroundTruth::evaluate_cubemap`] would): the same figures
+    /// without projecting again.
+    #[must_use]
+    pub fn evaluate_estimate(&self, est: &crate::estimate::Estimate) -> ErrorMetrics {
+        self.evaluate_parts(&self.reduce_cubemap(&est.composition.cubemap), &est.sh, est.light)
+    }
+
+    /// `est` resampled (nearest texel) at every pixel of the true map, then
+    /// area-averaged to the comparison resolution. The same as
+    /// `EquirectMap::from_fn(w, h, |d| est.sample_nearest(d))` with the
+    /// directions taken from the table.
+    ///
+    /// Computed as `Σ_t W_ct L_t / Σ_t W_ct` with `W_ct` the summed solid angle
+    /// of the pixels of cell `c` whose nearest texel is `t` (a table built
+    /// once per resolution): the same sums grouped by texel, equal up to the
+    /// order of floating-point additions.
+    fn reduce_cubemap(&self, est: &Cubemap) -> EquirectMap {
+        let table = self.reduce_table(est.res);
+        let (w, h) = (self.reduced.width, self.reduced.height);
+        let mut pixels = Vec::with_capacity(w * h);
+        for c in 0..w * h {
+            let (mut acc, mut wsum) = (glam::DVec3::ZERO, 0.0f64);
+            for &(t, wt) in &table.entries[table.cells[c]..table.cells[c + 1]] {
+                if let Some(v) = est.texels.get(t as usize) {
+                    acc += v.as_dvec3() * wt;
+                }
+                wsum += wt;
+            }
+            pixels.push(if wsum > 0.0 { (acc / wsum).as_vec3() } else { Vec3::ZERO });
+        }
+        EquirectMap { width: w, height: h, pixels }
+    }
+
+    /// The reduce table for face resolution `res` (built on first use).
+    fn reduce_table(&self, res: usize) -> std::sync::Arc<ReduceTable> {
+        let mut tables = self.reduce_tables.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(t) = tables.iter().find(|t| t.res == res) {
+            return t.clone();
+        }
+        let (w, h) = (self.reduced.width, self.reduced.height);
+        let (bx, by) = (self.map.width / w, self.map.height / h);
+        let mut all: Vec<(usize, u32, f64)> = Vec::with_capacity(self.pixel_dirs.len());
+        for j in 0..self.map.height {
+            let wt = crate::geom::equirect_row_solid_angle(j, self.map.width, self.map.height);
+            for i in 0..self.map.width {
+                let c = (j / by) * w + i / bx;
+                let t = match crate::cubemap::try_dir_to_face(self.pixel_dirs[j * self.map.width + i]) {
+                    Some((face, sc, tc)) => {
+                        let (ti, tj) = crate::cubemap::face_texel(sc, tc, res);
+                        ((face as usize * res + tj) * res + ti) as u32
+                    }
+                    None => u32::MAX,
+                };
+                all.push((c, t, wt));
+            }
+        }
+        all.sort_unstable_by_key(|&(c, t, _)| (c, t));
+        let mut cells = vec![0usize; w * h + 1];
+        let mut entries: Vec<(u32, f64)> = Vec::new();
+        let mut last: Option<(usize, u32)> = None;
+        for (c, t, wt) in all {
+            match (last, entries.last_mut()) {
+                (Some(l), Some(e)) if l == (c, t) => e.1 += wt,
+                _ => {
+                    entries.push((t, wt));
+                    cells[c + 1] = entries.len();
+                    last = Some((c, t));
+                }
+            }
+            cells[c + 1] = entries.len();
+        }
+        // Cells are visited in order; carry the end index over any empty cell.
+        for c in 1..cells.len() {
+            cells[c] = cells[c].max(cells[c - 1]);
+        }
+        let table = std::sync::Arc::new(ReduceTable { res, cells, entries });
+        tables.push(table.clone());
+        table
     }
 
     /// Errors of an estimate given as an equirectangular map at the

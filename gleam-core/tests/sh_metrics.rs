@@ -168,3 +168,44 @@ fn ground_truth_rejects_bad_maps() {
     assert!(GroundTruth::new(EquirectMap::filled(128, 32, Vec3::ONE), 64).is_err());
     assert!(GroundTruth::new(EquirectMap::filled(128, 64, Vec3::ZERO), 64).is_err());
 }
+
+#[test]
+fn evaluating_an_estimate_gives_the_figures_of_evaluating_its_cubemap() {
+    use gleam_core::clock::NoClock;
+    use gleam_core::compose::ComposerKind;
+    use gleam_core::estimate::Estimator;
+    use gleam_core::policy::Policy;
+    use gleam_core::sampling::Sample;
+    let a = Vec3::new(0.3, 0.8, -0.5).normalize();
+    let m = spot_map(a);
+    let t = GroundTruth::new(m.clone(), 64).expect("truth");
+    // An estimate from samples of the map itself, in every direction.
+    let samples: Vec<Sample> = fibonacci_sphere(3000)
+        .into_iter()
+        .map(|d| Sample {
+            dir: d,
+            radiance: m.sample(d),
+            reliability: 1.0,
+            footprint_sr: 4.0 * PI / 3000.0,
+            timestamp_ms: 0,
+            source: 0,
+            clipped: false,
+        })
+        .collect();
+    let est = Estimator::new(Policy::custom(3000, 200, 32), ComposerKind::Fast).estimate(&samples, 0, &mut NoClock).expect("estimate");
+    let (x, y) = (t.evaluate_estimate(&est), t.evaluate_cubemap(&est.composition.cubemap));
+    assert_eq!(x, y, "the estimate's own SH and light are the ones evaluate_cubemap projects");
+    // And the cubemap resampling by the direction table matches resampling by from_fn.
+    let by_fn =
+        EquirectMap::from_fn(m.width, m.height, |d| est.composition.cubemap.sample_nearest(d)).area_average(64, 32).expect("divides");
+    let e = t.evaluate_reduced(&by_fn);
+    // Grouped by texel, the sums only change order: equal to f32 rounding.
+    assert_close!(e.log_rmse, x.log_rmse, 1e-5 * x.log_rmse.max(1e-3));
+    assert_close!(e.rmse_rel, x.rmse_rel, 1e-5 * x.rmse_rel.max(1e-3));
+    // A second resolution gets its own table, and the first is reused.
+    let est16 = Estimator::new(Policy::custom(3000, 200, 16), ComposerKind::Fast).estimate(&samples, 0, &mut NoClock).expect("estimate");
+    let by_fn16 =
+        EquirectMap::from_fn(m.width, m.height, |d| est16.composition.cubemap.sample_nearest(d)).area_average(64, 32).expect("divides");
+    assert_close!(t.evaluate_estimate(&est16).log_rmse, t.evaluate_reduced(&by_fn16).log_rmse, 1e-5);
+    assert_eq!(t.evaluate_estimate(&est), x, "the cached table gives the same figures again");
+}

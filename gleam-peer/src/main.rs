@@ -297,6 +297,9 @@ enum Command {
         /// A scene file (JSON, docs/scene.md): compute only what it needs; its plan replaces --policy.
         #[arg(long)]
         scene: Option<PathBuf>,
+        /// Compose as soon as samples arrive, at most once per this many ms (default: at each update interval).
+        #[arg(long)]
+        on_arrival_ms: Option<u64>,
         /// Print the summary as one JSON object on the last line.
         #[arg(long)]
         json: bool,
@@ -494,6 +497,7 @@ fn main() -> Result<()> {
             clock_offset_ms,
             policy,
             scene,
+            on_arrival_ms,
             json,
         } => {
             let (policy, composer) = policy.build()?;
@@ -526,6 +530,10 @@ fn main() -> Result<()> {
             config.policy = policy;
             config.composer = composer;
             config.plan = plan;
+            if let Some(ms) = on_arrival_ms {
+                anyhow::ensure!((1..=60_000).contains(&ms), "--on-arrival-ms {ms} must be 1 to 60000");
+                config.compose_on_arrival = Some(Duration::from_millis(ms));
+            }
             config.device_clock_offset_ms = clock_offset_ms;
             let opts = RunOptions {
                 config,

@@ -124,3 +124,31 @@ fn peers_with_skewed_clocks_age_samples_consistently() {
         assert!(!lat.is_empty() && lat.iter().all(|l| (-5.0..1000.0).contains(l)), "relay latencies in the host clock: {lat:?}");
     }
 }
+
+#[test]
+fn composing_on_arrival_does_not_wait_for_the_update_interval() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let host = start_host(dir.path(), localhost(), |_| {});
+    let env = env();
+    let (fa, fb) = (frame(&env, 0.0), frame(&env, 180.0));
+    // An update interval of a minute: only arrival can trigger a composition
+    // within this test's waits (the first tick, at start, finds no samples).
+    let mut ca = peer_config(&host, "ana", "ball");
+    ca.policy.update_interval_ms = 60_000;
+    let mut cb = peer_config(&host, "bo", "ball");
+    cb.policy.update_interval_ms = 60_000;
+    cb.compose_on_arrival = Some(Duration::from_millis(5));
+    let a = Peer::start(ca).expect("a");
+    let b = Peer::start(cb).expect("b");
+    assert!(wait(Duration::from_secs(10), || a.status().connected && b.status().connected));
+    let id_a = a.status().peer_id.expect("a has an id");
+    // b composes as a's batches arrive: its estimates include a's samples and
+    // keep coming, one per arrival or so.
+    let ok = wait_feeding(&[(&a, &fa), (&b, &fb)], Duration::from_secs(10), || {
+        b.latest().is_some_and(|e| e.per_source().contains_key(&id_a) && e.number >= 5)
+    });
+    assert!(ok, "b composed on arrival: {:?}", b.status());
+    assert!(!b.e2e_latencies_ms().is_empty(), "b measured end-to-end latencies");
+    // a waits for its tick: after the same frames it has published nothing.
+    assert!(a.latest().is_none(), "a composes only at its 60 s interval: {} estimates", a.status().estimates);
+}

@@ -67,6 +67,10 @@ pub struct ClassroomConfig {
     pub clock_offsets_ms: Vec<i64>,
     /// Peer `index` joins only after this long (the late joiner).
     pub late_join: Option<(usize, Duration)>,
+    /// Every peer composes on arrival, at most once per this gap
+    /// ([`gleam_peer::net::PeerConfig::compose_on_arrival`]); `None`: at each
+    /// update interval.
+    pub compose_on_arrival: Option<Duration>,
     /// Print a progress line each second.
     pub progress: bool,
     /// Write maps, previews and the report here.
@@ -89,6 +93,7 @@ impl ClassroomConfig {
             frame_size: (320, 240),
             clock_offsets_ms: Vec::new(),
             late_join: None,
+            compose_on_arrival: None,
             progress: false,
             out: None,
         }
@@ -144,6 +149,9 @@ pub struct PeerReport {
     pub samples_by_source: BTreeMap<SourceId, usize>,
     /// End-to-end latency, capture at another peer to this peer's composed map: p50, p99, ms.
     pub e2e_latency_ms: Option<(f32, f32)>,
+    /// The relay's part of it: capture at another peer to the batch's arrival
+    /// here (host clock), p50 and p99, ms.
+    pub relay_latency_ms: Option<(f32, f32)>,
     /// Bytes sent and received.
     pub bytes_out: u64,
     /// Bytes received.
@@ -323,6 +331,7 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
         );
         pc.policy = cfg.policy;
         pc.composer = cfg.composer;
+        pc.compose_on_arrival = cfg.compose_on_arrival;
         pc.device_clock_offset_ms = if cfg.clock_offsets_ms.is_empty() { 0 } else { cfg.clock_offsets_ms[k % cfg.clock_offsets_ms.len()] };
         pc.max_backoff = Duration::from_millis(500);
         Ok(Peer::start(pc)?)
@@ -381,7 +390,7 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
                     last_scored[k] = e.number;
                     compose_ms[k].0 += e.compose_ms;
                     compose_ms[k].1 += 1;
-                    let m = truth.evaluate_cubemap(&full.composition.cubemap);
+                    let m = truth.evaluate_estimate(full);
                     series[k].push((t0.elapsed().as_secs_f64() * 1e3, m.log_rmse as f64));
                 }
             }
@@ -420,11 +429,13 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
     let truth = if lamp_on { truth_on } else { truth_off.as_ref().unwrap_or(truth_on) };
     let duration_ms = t0.elapsed().as_secs_f64() * 1e3;
     // Snapshot every peer at once, before anything slow.
-    let snaps: Vec<_> = peers.iter().map(|p| p.as_ref().map(|p| (p.status(), p.latest(), p.e2e_latencies_ms()))).collect();
+    let snaps: Vec<_> =
+        peers.iter().map(|p| p.as_ref().map(|p| (p.status(), p.latest(), p.e2e_latencies_ms(), p.latencies_ms()))).collect();
     let mut reports = Vec::new();
     for (k, snap) in snaps.into_iter().enumerate() {
         let name = format!("student-{k}");
-        let Some((st, latest, mut e2e)) = snap else { continue };
+        let Some((st, latest, mut e2e, mut relay)) = snap else { continue };
+        let relay = gleam_peer::replay::percentile(&mut relay, 0.5).zip(gleam_peer::replay::percentile(&mut relay, 0.99));
         // The harness runs peers without a scene plan: every estimate is full.
         let latest = latest.as_ref().and_then(|e| e.full());
         let e2e = gleam_peer::replay::percentile(&mut e2e, 0.5).zip(gleam_peer::replay::percentile(&mut e2e, 0.99));
@@ -433,13 +444,14 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
         reports.push(PeerReport {
             name: name.clone(),
             peer_id: st.peer_id,
-            error: latest.map(|e| truth.evaluate_cubemap(&e.composition.cubemap)),
+            error: latest.map(|e| truth.evaluate_estimate(e)),
             coverage: latest.map_or(0.0, |e| e.quality.coverage),
             freshness_ms: latest.map_or(0, |e| e.quality.freshness_ms),
             update_interval_ms: duration_ms / est_count as f64,
             compose_ms: if compose_ms[k].1 > 0 { compose_ms[k].0 / compose_ms[k].1 as f64 } else { f64::NAN },
             samples_by_source: latest.map(|e| e.quality.per_source.clone()).unwrap_or_default(),
             e2e_latency_ms: e2e,
+            relay_latency_ms: relay,
             bytes_out: st.bytes_sent,
             bytes_in: st.bytes_received,
             recovery_ms: recovery,

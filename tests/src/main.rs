@@ -34,6 +34,18 @@ struct ClassroomArgs {
     /// Composer of every peer.
     #[arg(long, default_value = "fast")]
     composer: String,
+    /// Override the policy's samples per list.
+    #[arg(long)]
+    samples: Option<usize>,
+    /// Override the policy's sample age, ms.
+    #[arg(long)]
+    age_ms: Option<i64>,
+    /// Override the policy's face resolution.
+    #[arg(long)]
+    face_res: Option<usize>,
+    /// Compose as soon as samples arrive, at most once per this many ms (default: at each update interval).
+    #[arg(long)]
+    on_arrival_ms: Option<u64>,
     /// Seconds to run.
     #[arg(long, default_value_t = 6.0)]
     duration: f64,
@@ -122,6 +134,9 @@ enum Command {
         /// Timed repetitions of each (median reported).
         #[arg(long, default_value_t = 15)]
         reps: usize,
+        /// Only the scenes whose name contains this (all matte, mixed, mirror-like).
+        #[arg(long)]
+        only: Option<String>,
         /// Also write every figure as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -230,6 +245,16 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     let mut cfg = ClassroomConfig::new(env, &name);
     cfg.viewpoints = a.viewpoints;
     cfg.policy = Policy::preset(&a.policy)?;
+    if let Some(n) = a.samples {
+        cfg.policy.samples_per_list = n;
+    }
+    if let Some(age) = a.age_ms {
+        cfg.policy.max_age_ms = age;
+    }
+    if let Some(r) = a.face_res {
+        cfg.policy.face_res = r;
+    }
+    cfg.compose_on_arrival = a.on_arrival_ms.map(std::time::Duration::from_millis);
     cfg.composer = match a.composer.as_str() {
         "fast" => ComposerKind::Fast,
         "reference" => ComposerKind::Reference,
@@ -240,11 +265,19 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     cfg.progress = true;
     cfg.out = Some(a.out.clone());
     let r = run(&cfg)?;
+    let p = &cfg.policy;
     println!(
-        "classroom: {} peers around the probe in {}, policy {}, {} composer, {:.1} s{}",
+        "classroom: {} peers around the probe in {}, policy {} ({} samples a list, age {} ms, {} px faces, {}), {} composer, {:.1} s{}",
         r.viewpoints,
         r.env,
         a.policy,
+        p.samples_per_list,
+        p.max_age_ms,
+        p.face_res,
+        match cfg.compose_on_arrival {
+            Some(g) => format!("composed on arrival, at most every {} ms", g.as_millis()),
+            None => format!("composed every {} ms", p.update_interval_ms),
+        },
         r.composer,
         r.duration_s,
         if r.dynamic { ", lamp off at 40 % and on at 70 %" } else { "" }
@@ -277,6 +310,10 @@ fn main() -> Result<()> {
         viewpoints: 4,
         policy: "MV5".into(),
         composer: "fast".into(),
+        samples: None,
+        age_ms: None,
+        face_res: None,
+        on_arrival_ms: None,
         duration: 6.0,
         dynamic: false,
         out: PathBuf::from("gleam-classroom"),
@@ -352,7 +389,7 @@ fn main() -> Result<()> {
                 std::fs::write(&p, serde_json::to_string_pretty(&all)?).with_context(|| format!("{}", p.display()))?;
             }
         }
-        Command::SceneBench { env, reps, json } => {
+        Command::SceneBench { env, reps, only, json } => {
             let (env, name) = match &env {
                 Some(p) => (gleam_peer::files::read_env_map(p)?.0, p.display().to_string()),
                 None => (
@@ -360,7 +397,7 @@ fn main() -> Result<()> {
                     gleam_peer::DEFAULT_ENV_NAME.to_string(),
                 ),
             };
-            let rows = gleam_sim::scenebench::run(&env, reps)?;
+            let rows = gleam_sim::scenebench::run(&env, reps, only.as_deref())?;
             println!("scene-driven plans on {name}, median of {reps} updates each");
             println!("| scene | lighting | samples | plan ms | full ms | full + GGX ms | speed-up vs full | error | plan | full |");
             println!("|---|---|---|---|---|---|---|---|---|---|");

@@ -96,10 +96,11 @@ fn samples_for(env: &EquirectMap, policy: &Policy) -> Vec<Sample> {
     // Frames arrive interleaved in time, as in a room: frame f of every
     // device before frame f + 1 of any (so a store that keeps the newest
     // keeps some of every device).
+    // Each frame is stamped with its capture time, 33 ms apart.
     let mut out = Vec::new();
-    for _ in 0..frames {
+    for f in 0..frames {
         for s in &views {
-            out.extend_from_slice(s);
+            out.extend(s.iter().map(|x| Sample { timestamp_ms: 33 * f as i64, ..*x }));
         }
     }
     out
@@ -130,13 +131,17 @@ fn level_log_rmse(a: &Cubemap, b: &Cubemap) -> f64 {
 }
 
 /// Runs the figures on `env`, `reps` timed repetitions each.
-pub fn run(env: &EquirectMap, reps: usize) -> Result<Vec<Row>> {
+/// Runs the scenes whose name contains `only` (all when `None`).
+pub fn run(env: &EquirectMap, reps: usize, only: Option<&str>) -> Result<Vec<Row>> {
     let truth = GroundTruth::new(env.clone(), COMPARISON_WIDTH)?;
     let truth_cube = cube_of(env, 128);
     let truth_chain = mip_chain(&truth_cube);
     let mut rows = Vec::new();
     for dynamic in [false, true] {
         for (name, scene) in scenes(dynamic) {
+            if only.is_some_and(|o| !name.contains(o)) {
+                continue;
+            }
             let plan = Plan::for_scene(&scene);
             let mut samples = samples_for(env, &plan.policy);
             // The store holds at most `capacity` samples, the newest (the last added).

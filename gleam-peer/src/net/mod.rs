@@ -60,6 +60,13 @@ pub struct PeerConfig {
     /// A scene's plan ([`Plan::for_scene`]): when set, the peer computes only
     /// the plan's outputs and the plan's policy replaces `policy`.
     pub plan: Option<Plan>,
+    /// Compose as soon as new samples arrive (remote or own), at most once
+    /// per this gap; the update interval then bounds the time between
+    /// compositions (so ages still advance). `None`: compose at every update
+    /// interval only, as the paper's auxiliary thread does. Arrival-driven
+    /// composition removes the wait for the next tick from the end-to-end
+    /// latency, at the cost of more compositions per second.
+    pub compose_on_arrival: Option<Duration>,
     /// How to find the host.
     pub discovery: Arc<dyn Discovery>,
     /// Whom to trust.
@@ -86,6 +93,7 @@ impl PeerConfig {
             policy: Policy::custom(4000, 200, 128),
             composer: ComposerKind::Fast,
             plan: None,
+            compose_on_arrival: None,
             discovery,
             trust,
             device_clock_offset_ms: 0,
@@ -272,6 +280,9 @@ struct Shared {
     peer_id: AtomicI64,
     /// Set to stop every thread.
     stop: AtomicBool,
+    /// Batches stored so far (own and remote), with a condition variable the
+    /// compose thread waits on when it composes on arrival.
+    arrivals: (Mutex<u64>, std::sync::Condvar),
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -281,6 +292,12 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 impl Shared {
     fn host_now_ms(&self) -> i64 {
         self.clock.now_ms() + self.offset_ms.load(Ordering::Relaxed)
+    }
+
+    /// Counts a stored batch and wakes the compose thread.
+    fn notify_arrival(&self) {
+        *lock(&self.arrivals.0) += 1;
+        self.arrivals.1.notify_one();
     }
 }
 
@@ -342,6 +359,7 @@ impl Peer {
             offset_ms: AtomicI64::new(0),
             peer_id: AtomicI64::new(-1),
             stop: AtomicBool::new(false),
+            arrivals: (Mutex::new(0), std::sync::Condvar::new()),
         });
         let (outbox, outbox_rx) = tokio::sync::mpsc::channel(16);
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
@@ -353,7 +371,8 @@ impl Peer {
                 Some(plan) => ComposeJob::Planned(Planner::new(plan, kind)),
                 None => ComposeJob::Full(Estimator::new(policy, kind)),
             };
-            std::thread::Builder::new().name("gleam-compose".into()).spawn(move || compose_loop(shared, policy, composer))?
+            let on_arrival = config.compose_on_arrival;
+            std::thread::Builder::new().name("gleam-compose".into()).spawn(move || compose_loop(shared, policy, composer, on_arrival))?
         };
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
         let net = {
@@ -391,8 +410,10 @@ impl Peer {
             }
         }
         let n = samples.len() as u64;
-        if let Err(e) = lock(&self.shared.store).handle_batch(Batch { source: SELF_SOURCE, timestamp_ms: now, samples }, now) {
-            tracing::warn!("own frame not stored: {e}");
+        let stored = lock(&self.shared.store).handle_batch(Batch { source: SELF_SOURCE, timestamp_ms: now, samples }, now);
+        match stored {
+            Ok(_) => self.shared.notify_arrival(),
+            Err(e) => tracing::warn!("own frame not stored: {e}"),
         }
         let queued = !encoded.is_empty() && self.outbox.try_send(Outgoing { capture_ms: now, camera_from_probe, samples: encoded }).is_ok();
         let mut st = lock(&self.shared.status);
@@ -486,8 +507,10 @@ enum ComposeJob {
     Planned(Planner),
 }
 
-/// The auxiliary thread: every update interval, age the store and compose.
-fn compose_loop(shared: Arc<Shared>, policy: Policy, mut composer: ComposeJob) {
+/// The auxiliary thread: every update interval (and, with `on_arrival`,
+/// when new samples arrive, at most once per that gap), age the store and
+/// compose.
+fn compose_loop(shared: Arc<Shared>, policy: Policy, mut composer: ComposeJob, on_arrival: Option<Duration>) {
     let mut clock = InstantClock::new();
     let mut buf = Vec::new();
     let interval = Duration::from_millis(policy.update_interval_ms.max(1));
@@ -495,16 +518,43 @@ fn compose_loop(shared: Arc<Shared>, policy: Policy, mut composer: ComposeJob) {
     let mut number = 0;
     // Newest capture time seen per remote source, to find first inclusions.
     let mut newest: BTreeMap<SourceId, i64> = BTreeMap::new();
+    let mut seen = 0u64;
+    let mut last = Instant::now();
     while !shared.stop.load(Ordering::Relaxed) {
-        // Sleep in slices of at most 50 ms (so a stop is seen quickly) until
-        // the next tick; if composition fell behind, start again from now
-        // rather than trying to catch up.
         let now_i = Instant::now();
-        if now_i < next {
-            std::thread::sleep((next - now_i).min(Duration::from_millis(50)));
-            continue;
+        match on_arrival {
+            None => {
+                // Sleep in slices of at most 50 ms (so a stop is seen quickly)
+                // until the next tick; if composition fell behind, start
+                // again from now rather than trying to catch up.
+                if now_i < next {
+                    std::thread::sleep((next - now_i).min(Duration::from_millis(50)));
+                    continue;
+                }
+                next = if now_i - next > interval { now_i + interval } else { next + interval };
+            }
+            Some(gap) => {
+                // Compose when a batch arrived and the gap since the last
+                // composition has passed, or at the latest one interval after
+                // it; otherwise wait for an arrival (at most 50 ms at a time).
+                let arrived = *lock(&shared.arrivals.0) != seen;
+                let due = (arrived && now_i >= last + gap) || now_i >= next;
+                if !due {
+                    if arrived {
+                        // Samples wait; sleep out the rest of the gap.
+                        std::thread::sleep((last + gap).min(next).saturating_duration_since(now_i).min(Duration::from_millis(50)));
+                    } else {
+                        let wait = next.saturating_duration_since(now_i).min(Duration::from_millis(50));
+                        let g = lock(&shared.arrivals.0);
+                        let _ = shared.arrivals.1.wait_timeout_while(g, wait, |n| *n == seen);
+                    }
+                    continue;
+                }
+                seen = *lock(&shared.arrivals.0);
+                last = now_i;
+                next = now_i + interval;
+            }
         }
-        next = if now_i - next > interval { now_i + interval } else { next + interval };
         let now = shared.host_now_ms();
         buf.clear();
         {

@@ -379,6 +379,10 @@ async fn read_loop(shared: Arc<Shared>, mut recv: quinn::RecvStream, clock: Arc<
                 st.batches_received += 1;
                 st.samples_received += n;
                 st.batches_stale_on_arrival += u64::from(stale);
+                drop(st);
+                if !stale {
+                    shared.notify_arrival();
+                }
             }
             Message::Roster(r) => {
                 let mut st = lock(&shared.status);
