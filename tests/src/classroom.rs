@@ -149,6 +149,9 @@ pub struct PeerReport {
     pub samples_by_source: BTreeMap<SourceId, usize>,
     /// End-to-end latency, capture at another peer to this peer's composed map: p50, p99, ms.
     pub e2e_latency_ms: Option<(f32, f32)>,
+    /// Camera frames it submitted a second over the run (the harness asks for
+    /// `fps`; fewer when this machine cannot sample every peer's frames in time).
+    pub frames_per_s: f64,
     /// The relay's part of it: capture at another peer to the batch's arrival
     /// here (host clock), p50 and p99, ms.
     pub relay_latency_ms: Option<(f32, f32)>,
@@ -212,9 +215,9 @@ impl ClassroomReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "| peer | log RMSE | rel RMSE | SH max rel | light ° | coverage | fresh ms | update ms | compose ms | samples by source | e2e p50/p99 ms | out KB | in KB | recovery ms |"
+            "| peer | log RMSE | rel RMSE | SH max rel | light ° | coverage | fresh ms | frames/s | update ms | compose ms | samples by source | e2e p50/p99 ms | out KB | in KB | recovery ms |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for p in &self.peers {
             let e = p.error.map_or("-".to_string(), |e| {
                 format!("{:.4} | {:.4} | {:.4} | {:.2}", e.log_rmse, e.rmse_rel, e.sh_max_rel, e.light_angle_deg)
@@ -226,10 +229,11 @@ impl ClassroomReport {
             let rec: Vec<String> = p.recovery_ms.iter().map(|r| r.map_or("never".into(), |v| format!("{v:.0}"))).collect();
             let _ = writeln!(
                 s,
-                "| {} | {e} | {:.3} | {} | {:.1} | {:.2} | {} | {lat} | {:.0} | {:.0} | {} |",
+                "| {} | {e} | {:.3} | {} | {:.1} | {:.1} | {:.2} | {} | {lat} | {:.0} | {:.0} | {} |",
                 p.name,
                 p.coverage,
                 p.freshness_ms,
+                p.frames_per_s,
                 p.update_interval_ms,
                 p.compose_ms,
                 src.join(" "),
@@ -452,6 +456,7 @@ pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
             samples_by_source: latest.map(|e| e.quality.per_source.clone()).unwrap_or_default(),
             e2e_latency_ms: e2e,
             relay_latency_ms: relay,
+            frames_per_s: st.frames as f64 / (duration_ms / 1e3).max(1e-3),
             bytes_out: st.bytes_sent,
             bytes_in: st.bytes_received,
             recovery_ms: recovery,

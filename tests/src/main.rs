@@ -46,6 +46,9 @@ struct ClassroomArgs {
     /// Compose as soon as samples arrive, at most once per this many ms (default: at each update interval).
     #[arg(long)]
     on_arrival_ms: Option<u64>,
+    /// Frame size of every peer's camera, WIDTHxHEIGHT.
+    #[arg(long, default_value = "320x240", value_parser = parse_size)]
+    frame_size: (usize, usize),
     /// Seconds to run.
     #[arg(long, default_value_t = 6.0)]
     duration: f64,
@@ -232,6 +235,20 @@ fn summary(rows: &[Row], views: &[usize]) -> String {
     s
 }
 
+/// `WIDTHxHEIGHT`, each 16 to 4096.
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (w, h) = s.split_once('x').ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 640x480"))?;
+    let parse = |v: &str, what: &str| -> Result<usize, String> {
+        let n: usize = v.trim().parse().map_err(|_| format!("`{s}`: the {what} `{v}` is not a whole number"))?;
+        if (16..=4096).contains(&n) {
+            Ok(n)
+        } else {
+            Err(format!("`{s}`: the {what} {n} is outside 16 to 4096"))
+        }
+    };
+    Ok((parse(w, "width")?, parse(h, "height")?))
+}
+
 fn classroom(a: ClassroomArgs) -> Result<()> {
     use gleam_sim::classroom::{run, ClassroomConfig};
     let (env, name) = match &a.env {
@@ -255,6 +272,7 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
         cfg.policy.face_res = r;
     }
     cfg.compose_on_arrival = a.on_arrival_ms.map(std::time::Duration::from_millis);
+    cfg.frame_size = a.frame_size;
     cfg.composer = match a.composer.as_str() {
         "fast" => ComposerKind::Fast,
         "reference" => ComposerKind::Reference,
@@ -314,6 +332,7 @@ fn main() -> Result<()> {
         age_ms: None,
         face_res: None,
         on_arrival_ms: None,
+        frame_size: (320, 240),
         duration: 6.0,
         dynamic: false,
         out: PathBuf::from("gleam-classroom"),
