@@ -2,6 +2,7 @@
 //! quality factors of the paper's section 4.
 
 use crate::clock::{Clock, Lap, StageTimes};
+use crate::compose::fast::{Delta, IncrementalComposer};
 use crate::compose::{ComposeError, Composer, ComposerKind, Composition};
 use crate::cubemap::CubeGeometry;
 use crate::light::{dominant_light, DominantLight};
@@ -9,6 +10,7 @@ use crate::policy::Policy;
 use crate::sampling::{Sample, SourceId};
 use crate::sh::Sh9;
 use crate::sphere::CubeView;
+use crate::store::SampleStore;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -59,6 +61,11 @@ pub struct Estimator {
     composer: Box<dyn Composer + Send>,
     /// Texel tables of the policy's resolution, for SH and the light.
     geometry: CubeGeometry,
+    /// The batch-by-batch composer of [`Estimator::estimate_delta`] (the fast
+    /// composer's algorithm; unused by [`Estimator::estimate`]).
+    incremental: IncrementalComposer,
+    /// Its output buffers, reused.
+    incremental_out: Composition,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -71,7 +78,13 @@ impl Estimator {
     /// An estimator; `policy` must be valid ([`Policy::validate`]).
     #[must_use]
     pub fn new(policy: Policy, kind: ComposerKind) -> Estimator {
-        Estimator { policy, composer: kind.build(), geometry: CubeGeometry::new(policy.face_res) }
+        Estimator {
+            policy,
+            composer: kind.build(),
+            geometry: CubeGeometry::new(policy.face_res),
+            incremental: IncrementalComposer::new(),
+            incremental_out: Composition::empty(),
+        }
     }
 
     /// The policy.
@@ -83,18 +96,64 @@ impl Estimator {
     /// Estimates from `samples` at `now_ms`.
     pub fn estimate(&mut self, samples: &[Sample], now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
         let composition = self.composer.compose(samples, &self.policy.compose_params(), clock)?;
-        let mut lap = Lap::start(clock);
-        let view = CubeView { map: &composition.cubemap, geometry: &self.geometry };
-        let sh = Sh9::project(&view);
-        let sh_ms = lap.lap_ms();
-        let light = dominant_light(&view);
-        let light_ms = lap.lap_ms();
         let mut per_source = BTreeMap::new();
         let mut oldest = i64::MAX;
         for s in samples {
             *per_source.entry(s.source).or_insert(0) += 1;
             oldest = oldest.min(s.timestamp_ms);
         }
+        Ok(self.finish(composition, samples.len(), per_source, oldest, now_ms, clock))
+    }
+
+    /// What changed in `store` since the last [`Estimator::estimate_delta`]
+    /// (call it under the store's lock, then estimate outside it).
+    #[must_use]
+    pub fn delta(&self, store: &SampleStore, now_ms: i64) -> Delta {
+        self.incremental.delta(store, now_ms)
+    }
+
+    /// Estimates at `now_ms` from the batches held so far changed by `delta`,
+    /// composing incrementally ([`IncrementalComposer`]: the fast composer's
+    /// result, splatting only the batches that changed). Use either this or
+    /// [`Estimator::estimate`] for a stream of estimates.
+    pub fn estimate_delta(&mut self, delta: Delta, now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
+        let mut out = std::mem::replace(&mut self.incremental_out, Composition::empty());
+        let r = self.incremental.apply(delta, &self.policy.compose_params(), clock, &mut out);
+        if let Err(e) = r {
+            self.incremental_out = out;
+            return Err(e);
+        }
+        let mut per_source = BTreeMap::new();
+        let mut oldest = i64::MAX;
+        let mut used = 0;
+        for ((t, _), samples) in self.incremental.held() {
+            oldest = oldest.min(t);
+            used += samples.len();
+            for s in samples {
+                *per_source.entry(s.source).or_insert(0) += 1;
+            }
+        }
+        let e = self.finish(out.clone(), used, per_source, oldest, now_ms, clock);
+        self.incremental_out = out;
+        Ok(e)
+    }
+
+    /// SH, light and quality factors of a composition.
+    fn finish(
+        &mut self,
+        composition: Composition,
+        samples_used: usize,
+        per_source: BTreeMap<SourceId, usize>,
+        oldest: i64,
+        now_ms: i64,
+        clock: &mut dyn Clock,
+    ) -> Estimate {
+        let mut lap = Lap::start(clock);
+        let view = CubeView { map: &composition.cubemap, geometry: &self.geometry };
+        let sh = Sh9::project(&view);
+        let sh_ms = lap.lap_ms();
+        let light = dominant_light(&view);
+        let light_ms = lap.lap_ms();
         let (sh_condition, sh_min_eigenvalue) = sh_conditioning(&self.geometry, &composition.reached);
         let mut times = composition.times;
         times.sh_ms = sh_ms;
@@ -102,13 +161,13 @@ impl Estimator {
         let quality = Quality {
             coverage: composition.coverage,
             freshness_ms: now_ms.saturating_sub(oldest).max(0),
-            samples_used: samples.len(),
+            samples_used,
             per_source,
             times,
             sh_condition,
             sh_min_eigenvalue,
         };
-        Ok(Estimate { composition, sh, light, quality })
+        Estimate { composition, sh, light, quality }
     }
 }
 

@@ -42,6 +42,12 @@ pub struct Batch {
     pub samples: Vec<Sample>,
 }
 
+/// A held batch's identity: (capture time, insertion number). A batch keeps
+/// its key while held; capacity eviction may shorten it (its oldest batch
+/// loses its least important samples), so its identity with its length says
+/// whether it changed.
+pub type BatchKey = (i64, u64);
+
 /// Counters of everything the store accepted or dropped.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct StoreStats {
@@ -113,7 +119,7 @@ pub struct SampleStore {
     config: StoreConfig,
     /// Live batches keyed by (capture time, insertion number): iteration
     /// order is eviction and expiry order.
-    batches: BTreeMap<(i64, u64), Batch>,
+    batches: BTreeMap<BatchKey, Batch>,
     /// Insertion counter, the tie-break of equal capture times.
     next_seq: u64,
     /// Samples held over all batches.
@@ -232,6 +238,12 @@ impl SampleStore {
                 out.extend_from_slice(&b.samples);
             }
         }
+    }
+
+    /// Every batch live at `now_ms`, oldest first, with its key.
+    pub fn live_batches(&self, now_ms: i64) -> impl Iterator<Item = (BatchKey, &Batch)> + '_ {
+        let max_age = self.config.max_age_ms;
+        self.batches.iter().filter(move |(&(t, _), _)| age(t, now_ms) <= max_age).map(|(&k, b)| (k, b))
     }
 
     /// Capture time of the oldest live batch at `now_ms`.

@@ -320,3 +320,57 @@ fn fast_fill_finds_the_nearest_sample() {
     eprintln!("{same} of {holes} holes agree with the brute-force search");
     assert!(same as f32 >= 0.8 * holes as f32, "{same} of {holes} holes agree");
 }
+
+#[test]
+fn incremental_composition_matches_composing_from_scratch() {
+    use gleam_core::compose::fast::{IncrementalComposer, REBUILD_EVERY};
+    use gleam_core::compose::Composition;
+    use gleam_core::rng::Rng;
+    use gleam_core::store::{Batch, SampleStore, StoreConfig};
+    // Batches from 5 sources at 30 Hz into a store with a 200 ms age and a
+    // capacity that evicts (and shortens) batches; after each step the
+    // incremental composition must equal a fresh one of the live samples.
+    let mut rng = Rng::new(7);
+    let params = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0 };
+    let mut store = SampleStore::new(StoreConfig { max_age_ms: 200, capacity: 2500 });
+    let mut inc = IncrementalComposer::new();
+    let mut out = Composition::empty();
+    let mut fresh = FastComposer::default();
+    let dirs = fibonacci_sphere(4000);
+    let mut worst = 0.0f32;
+    for step in 0..(REBUILD_EVERY as i64 + 40) {
+        let now = step * 33;
+        for src in 0..5u32 {
+            let n = 100 + (rng.next_u64() % 300) as usize;
+            let samples: Vec<Sample> = (0..n)
+                .map(|_| {
+                    let d = dirs[(rng.next_u64() % dirs.len() as u64) as usize];
+                    Sample {
+                        reliability: 0.2 + rng.uniform() as f32,
+                        footprint_sr: 1e-3 * (0.5 + rng.uniform() as f32),
+                        timestamp_ms: now,
+                        source: src,
+                        ..sample(d, smooth(d) * (0.5 + rng.uniform() as f32))
+                    }
+                })
+                .collect();
+            store.handle_batch(Batch { source: src, timestamp_ms: now, samples }, now).expect("fresh batch");
+        }
+        store.handle_timeout(now);
+        let delta = inc.delta(&store, now);
+        inc.apply(delta, &params, &mut NoClock, &mut out).expect("composes");
+        let mut live = Vec::new();
+        store.live_samples(now, &mut live);
+        let want = fresh.compose(&live, &params, &mut NoClock).expect("composes");
+        assert_eq!(out.reached, want.reached, "step {step}: the same texels are reached");
+        for (a, b) in out.cubemap.texels.iter().zip(&want.cubemap.texels) {
+            let rel = (*a - *b).abs().max_element() / b.max_element().max(1e-3);
+            worst = worst.max(rel);
+        }
+        assert!((out.coverage - want.coverage).abs() < 1e-5, "step {step}");
+        let held: usize = inc.held().map(|(_, s)| s.len()).sum();
+        assert_eq!(held, live.len(), "step {step}: it holds exactly the live samples");
+    }
+    println!("worst relative texel difference over {} steps: {worst:e}", REBUILD_EVERY + 40);
+    assert!(worst < 1e-4, "incremental and fresh compositions differ by {worst}");
+}

@@ -32,12 +32,13 @@
 //!   texels, up to six dot products per empty texel above the finest level, plus
 //!   `(6 x 8²)²` at the top.
 
-use super::{check, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, Placed, EXACT_HIT};
+use super::{check, check_params, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, Placed, EXACT_HIT};
 use crate::clock::{Clock, Lap, StageTimes};
 use crate::cubemap::{CubeGeometry, Face};
 use crate::sampling::Sample;
-use crate::store::sample_is_valid;
+use crate::store::{sample_is_valid, BatchKey, SampleStore};
 use glam::{DVec3, DVec4, Vec3};
+use std::collections::BTreeMap;
 
 /// The top level of the pull-push pyramid has faces of at most this many texels.
 const TOP_RES: usize = 8;
@@ -129,6 +130,12 @@ struct Splat<'a> {
     acc: &'a mut [DVec4],
     touched: &'a mut [u64],
     exact: &'a mut Vec<(u32, f32, Vec3)>,
+    /// +1 to add samples, -1 to take them out again (incremental composition).
+    sign: f64,
+    /// Per-texel count of IDW contributions (incremental composition only;
+    /// empty otherwise): whether a texel is reached must not depend on a sum
+    /// that additions and subtractions leave at a rounding residue.
+    count: &'a mut [i32],
 }
 
 /// `floor(x)` for `|x| < 4096` without a libm call.
@@ -155,14 +162,41 @@ fn mark_run(bits: &mut [u64], k0: usize, k1: usize) {
 }
 
 impl Splat<'_> {
+    /// Adds sample `s`, placed at `p`, to its own face and, within reach of an
+    /// edge, to the adjacent face unfolded about that edge.
+    fn sample(&mut self, s: &Sample, p: &Placed, res: usize, params: &ComposeParams, half: f32) {
+        let radius = params.radius;
+        let wscale = sharpness_weight(s, res, params);
+        self.one(s, wscale, p.face, p.px, p.py, res, radius);
+        // Across each edge within reach: unfold about the shared edge.
+        let (a, sa) = p.face.axis_sign();
+        for f2 in Face::ALL {
+            let (a2, s2) = f2.axis_sign();
+            if a2 == a {
+                continue;
+            }
+            let gap = 1.0 - s2 * p.cube[a2]; // cube units from the edge, >= 0
+            if (gap * half + 0.5) > radius {
+                continue;
+            }
+            let mut q = p.cube;
+            q[a2] = s2;
+            q[a] = sa * (1.0 + gap);
+            let (sc, tc) = f2.coords_on_plane(q);
+            self.one(s, wscale, f2, (sc + 1.0) * half, (tc + 1.0) * half, res, radius);
+        }
+    }
+
     /// Adds sample `s` (weight factor `wscale`) to the texels of `face` within
     /// Manhattan distance `radius` of `(px, py)` (texel units; may lie off the
     /// face for an unfolded neighbour), walked as row slices.
     #[allow(clippy::too_many_arguments)]
     fn one(&mut self, s: &Sample, wscale: f32, face: Face, px: f32, py: f32, res: usize, radius: f32) {
         let base = face as usize * res * res;
-        let u = s.radiance.as_dvec3().extend(1.0);
+        let u = s.radiance.as_dvec3().extend(1.0) * self.sign;
         let r = s.reliability * wscale;
+        let counting = !self.count.is_empty();
+        let step = if self.sign < 0.0 { -1 } else { 1 };
         let (ix, iy) = (floor_small(px), floor_small(py));
         let (fx, fy) = (px - ix as f32, py - iy as f32);
         let reach = radius as i32 + 1;
@@ -192,10 +226,13 @@ impl Splat<'_> {
                 dx += 1.0;
                 let k = row + i;
                 if d < EXACT_HIT {
-                    self.exact.push((k as u32, r, s.radiance));
+                    self.exact.push((k as u32, r * self.sign as f32, s.radiance));
                     continue;
                 }
                 self.acc[k] += u * f64::from(r / d);
+                if counting {
+                    self.count[k] += step;
+                }
             }
             // Mark the row's run of texels touched, a word at a time (a bit
             // per texel would chain a read-modify-write through one word).
@@ -234,30 +271,10 @@ impl Composer for FastComposer {
             }
         }
         self.order.sort_unstable();
-        let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact };
+        let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact, sign: 1.0, count: &mut [] };
         for &o in &self.order {
             let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
-            let s = &samples[idx as usize];
-            let radius = params.radius;
-            let wscale = sharpness_weight(s, res, params);
-            sp.one(s, wscale, p.face, p.px, p.py, res, radius);
-            // Across each edge within reach: unfold about the shared edge.
-            let (a, sa) = p.face.axis_sign();
-            for f2 in Face::ALL {
-                let (a2, s2) = f2.axis_sign();
-                if a2 == a {
-                    continue;
-                }
-                let gap = 1.0 - s2 * p.cube[a2]; // cube units from the edge, >= 0
-                if (gap * half + 0.5) > radius {
-                    continue;
-                }
-                let mut q = p.cube;
-                q[a2] = s2;
-                q[a] = sa * (1.0 + gap);
-                let (sc, tc) = f2.coords_on_plane(q);
-                sp.one(s, wscale, f2, (sc + 1.0) * half, (tc + 1.0) * half, res, radius);
-            }
+            sp.sample(&samples[idx as usize], &p, res, params, half);
         }
         let splat_ms = lap.lap_ms();
 
@@ -519,5 +536,213 @@ fn nearest_fill(values: &mut [Vec3], seed: &mut [Vec3], dirs: &[Vec3]) {
         }
         values[k] = values[src];
         seed[k] = seed[src];
+    }
+}
+
+/// Compositions between rebuilds of an [`IncrementalComposer`] from its held
+/// batches (bounds the rounding residue that additions and subtractions
+/// leave in the f64 sums).
+pub const REBUILD_EVERY: u32 = 64;
+
+/// What changed in a store since an [`IncrementalComposer`] last composed:
+/// batches to take out and batches (with their samples) to add. Made under
+/// the store's lock by [`IncrementalComposer::delta`], applied outside it.
+#[derive(Debug, Default)]
+pub struct Delta {
+    /// Held batches no longer live (expired, evicted, or shortened).
+    pub removed: Vec<BatchKey>,
+    /// Live batches not held yet, with their samples.
+    pub added: Vec<(BatchKey, Vec<Sample>)>,
+}
+
+/// The fast composer, kept up to date batch by batch: each composition adds
+/// the batches that arrived and subtracts those that expired since the last
+/// one, instead of splatting every live sample again, then resolves and
+/// fills as [`FastComposer`] does.
+///
+/// * The IDW sums are f64 and signed; a per-texel count of contributions
+///   says whether a texel is reached (a sum that returned to zero by
+///   subtraction may hold a rounding residue); a texel whose count returns to
+///   zero has its sums reset to exactly zero.
+/// * Every [`REBUILD_EVERY`] compositions, and whenever the parameters
+///   change, the sums are rebuilt from the held batches.
+/// * The result equals [`FastComposer`] on the same live samples up to the
+///   order of floating-point additions (test
+///   `compose::incremental_composition_matches_composing_from_scratch`).
+#[derive(Debug, Default)]
+pub struct IncrementalComposer {
+    /// Geometry, pyramid, fill and the reached list of the resolve.
+    inner: FastComposer,
+    /// The parameters the sums were built with.
+    params: Option<ComposeParams>,
+    /// Signed IDW sums per texel (sum w u, sum w).
+    acc: Vec<DVec4>,
+    /// IDW contributions per texel.
+    count: Vec<i32>,
+    /// Exact-hit sums per texel (sum r u, sum r).
+    exact_acc: Vec<DVec4>,
+    /// Exact hits per texel.
+    exact_count: Vec<i32>,
+    /// The batches in the sums, with their samples (the store may drop a
+    /// batch before its subtraction).
+    held: BTreeMap<BatchKey, Vec<Sample>>,
+    /// Compositions since the last rebuild.
+    since_rebuild: u32,
+    /// Scratch: touched bits the splat marks (unused here) and exact hits of one batch.
+    touched: Vec<u64>,
+    /// Scratch: exact hits of the batch being splatted.
+    exact: Vec<(u32, f32, Vec3)>,
+}
+
+impl IncrementalComposer {
+    /// An empty composer.
+    #[must_use]
+    pub fn new() -> IncrementalComposer {
+        IncrementalComposer::default()
+    }
+
+    /// The samples in the composition, batch by batch (oldest first).
+    pub fn held(&self) -> impl Iterator<Item = (BatchKey, &[Sample])> + '_ {
+        self.held.iter().map(|(k, v)| (*k, v.as_slice()))
+    }
+
+    /// What changed in `store` at `now_ms` since the last composition. Cheap
+    /// except for copying the new batches' samples.
+    #[must_use]
+    pub fn delta(&self, store: &SampleStore, now_ms: i64) -> Delta {
+        let mut d = Delta::default();
+        let mut live: Vec<(BatchKey, usize)> = Vec::new();
+        for (k, b) in store.live_batches(now_ms) {
+            live.push((k, b.samples.len()));
+            if self.held.get(&k).is_none_or(|h| h.len() != b.samples.len()) {
+                d.added.push((k, b.samples.clone()));
+            }
+        }
+        for (k, h) in &self.held {
+            match live.binary_search_by_key(k, |e| e.0) {
+                Ok(i) if live[i].1 == h.len() => {}
+                _ => d.removed.push(*k),
+            }
+        }
+        d
+    }
+
+    /// Applies `delta` and composes into `out` (whose buffers are reused).
+    pub fn apply(
+        &mut self,
+        delta: Delta,
+        params: &ComposeParams,
+        clock: &mut dyn Clock,
+        out: &mut Composition,
+    ) -> Result<(), ComposeError> {
+        for k in &delta.removed {
+            if let Some(samples) = self.held.remove(k) {
+                if self.params == Some(*params) {
+                    self.splat_batch(&samples, params, -1.0);
+                }
+            }
+        }
+        let mut added = Vec::with_capacity(delta.added.len());
+        for (k, samples) in delta.added {
+            added.push(k);
+            self.held.insert(k, samples);
+        }
+        check_params(params)?;
+        if !self.held.values().any(|b| b.iter().any(sample_is_valid)) {
+            return Err(ComposeError::NoSamples);
+        }
+        let res = params.face_res;
+        let mut lap = Lap::start(clock);
+        if self.params != Some(*params) || self.since_rebuild >= REBUILD_EVERY {
+            // Rebuild from every held batch.
+            self.inner.prepare(res);
+            let n = 6 * res * res;
+            for v in [&mut self.acc, &mut self.exact_acc] {
+                v.clear();
+                v.resize(n, DVec4::ZERO);
+            }
+            for v in [&mut self.count, &mut self.exact_count] {
+                v.clear();
+                v.resize(n, 0);
+            }
+            self.touched = vec![0; n.div_ceil(64)];
+            self.params = Some(*params);
+            self.since_rebuild = 0;
+            let held = std::mem::take(&mut self.held);
+            for samples in held.values() {
+                self.splat_batch(samples, params, 1.0);
+            }
+            self.held = held;
+        } else {
+            for k in added {
+                if let Some(samples) = self.held.remove(&k) {
+                    self.splat_batch(&samples, params, 1.0);
+                    self.held.insert(k, samples);
+                }
+            }
+        }
+        self.since_rebuild += 1;
+        let splat_ms = lap.lap_ms();
+
+        // Resolve every texel: exact hits win, else the IDW mean.
+        let n = 6 * res * res;
+        out.reached.clear();
+        out.reached.resize(n, false);
+        self.inner.reached_list.clear();
+        self.inner.resolved.clear();
+        for k in 0..n {
+            // Sums whose contributions are all gone are reset exactly.
+            if self.exact_count[k] <= 0 {
+                self.exact_acc[k] = DVec4::ZERO;
+            }
+            if self.count[k] <= 0 {
+                self.acc[k] = DVec4::ZERO;
+            }
+            let e = if self.exact_count[k] > 0 { self.exact_acc[k] } else { self.acc[k] };
+            if self.exact_count[k] > 0 || self.count[k] > 0 {
+                self.inner.reached_list.push(k as u32);
+                self.inner.resolved.push(if e.w > 0.0 { (e.truncate() / e.w).as_vec3().max(Vec3::ZERO) } else { Vec3::ZERO });
+                out.reached[k] = true;
+            }
+        }
+        let resolve_ms = lap.lap_ms();
+        out.cubemap.res = res;
+        out.cubemap.texels.resize(n, Vec3::ZERO);
+        self.inner.fill(&mut out.cubemap.texels, res);
+        for (&k, &v) in self.inner.reached_list.iter().zip(&self.inner.resolved) {
+            out.cubemap.texels[k as usize] = v;
+        }
+        let fill_ms = lap.lap_ms();
+        let covered: f64 = self.inner.reached_list.iter().map(|&k| f64::from(self.inner.texel_solid_angle[k as usize])).sum();
+        out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
+        out.times = StageTimes { splat_ms, resolve_ms, fill_ms, ..StageTimes::default() };
+        Ok(())
+    }
+
+    /// Adds (`sign` +1) or subtracts (-1) one batch, in texel order.
+    fn splat_batch(&mut self, samples: &[Sample], params: &ComposeParams, sign: f64) {
+        let res = params.face_res;
+        let half = res as f32 * 0.5;
+        let mut placed: Vec<(u32, u32, Placed)> = Vec::with_capacity(samples.len());
+        for (idx, s) in samples.iter().enumerate() {
+            if sample_is_valid(s) {
+                if let Some(p) = place(s.dir, res) {
+                    let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
+                    placed.push((key as u32, idx as u32, p));
+                }
+            }
+        }
+        placed.sort_unstable_by_key(|e| (e.0, e.1));
+        self.exact.clear();
+        let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact, sign, count: &mut self.count };
+        for (_, idx, p) in &placed {
+            sp.sample(&samples[*idx as usize], p, res, params, half);
+        }
+        for &(k, r, v) in &self.exact {
+            let k = k as usize;
+            self.exact_acc[k] += v.as_dvec3().extend(1.0) * f64::from(r);
+            self.exact_count[k] += if r < 0.0 { -1 } else { 1 };
+        }
+        self.touched.fill(0);
     }
 }

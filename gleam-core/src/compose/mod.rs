@@ -161,6 +161,15 @@ pub trait Composer {
 }
 
 pub(crate) fn check(samples: &[Sample], params: &ComposeParams) -> Result<(), ComposeError> {
+    check_params(params)?;
+    if samples.is_empty() {
+        return Err(ComposeError::NoSamples);
+    }
+    Ok(())
+}
+
+/// The parameter checks of [`check`].
+pub(crate) fn check_params(params: &ComposeParams) -> Result<(), ComposeError> {
     if params.face_res == 0 || params.face_res > MAX_FACE_RES {
         return Err(ComposeError::FaceRes(params.face_res));
     }
@@ -169,9 +178,6 @@ pub(crate) fn check(samples: &[Sample], params: &ComposeParams) -> Result<(), Co
     }
     if !(params.sharpness >= 0.0 && params.sharpness <= 8.0) {
         return Err(ComposeError::Sharpness(params.sharpness));
-    }
-    if samples.is_empty() {
-        return Err(ComposeError::NoSamples);
     }
     Ok(())
 }

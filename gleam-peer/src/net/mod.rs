@@ -369,6 +369,7 @@ impl Peer {
             let kind = config.composer;
             let composer = match config.plan.clone() {
                 Some(plan) => ComposeJob::Planned(Planner::new(plan, kind)),
+                None if kind == ComposerKind::Fast => ComposeJob::Incremental(Estimator::new(policy, kind)),
                 None => ComposeJob::Full(Estimator::new(policy, kind)),
             };
             let on_arrival = config.compose_on_arrival;
@@ -501,7 +502,10 @@ impl Drop for Peer {
 
 /// What the compose thread runs.
 enum ComposeJob {
-    /// The whole pipeline.
+    /// The whole pipeline with the fast composer, kept up to date batch by
+    /// batch ([`Estimator::estimate_delta`]).
+    Incremental(Estimator),
+    /// The whole pipeline, recomposed from every live sample (the reference composer).
     Full(Estimator),
     /// Only a scene's outputs.
     Planned(Planner),
@@ -557,30 +561,46 @@ fn compose_loop(shared: Arc<Shared>, policy: Policy, mut composer: ComposeJob, o
         }
         let now = shared.host_now_ms();
         buf.clear();
+        // Newest capture time per remote source in this composition.
+        let mut fresh: BTreeMap<SourceId, i64> = BTreeMap::new();
+        let mut delta = None;
         {
             let mut store = lock(&shared.store);
             store.handle_timeout(now);
-            store.live_samples(now, &mut buf);
+            match &composer {
+                ComposeJob::Incremental(e) => {
+                    if store.live_batches(now).next().is_some() {
+                        delta = Some(e.delta(&store, now));
+                        for (_, b) in store.live_batches(now).filter(|(_, b)| b.source != SELF_SOURCE) {
+                            let t = fresh.entry(b.source).or_insert(i64::MIN);
+                            *t = (*t).max(b.timestamp_ms);
+                        }
+                    }
+                }
+                _ => {
+                    store.live_samples(now, &mut buf);
+                    for smp in buf.iter().filter(|s| s.source != SELF_SOURCE) {
+                        let t = fresh.entry(smp.source).or_insert(i64::MIN);
+                        *t = (*t).max(smp.timestamp_ms);
+                    }
+                }
+            }
         }
-        if buf.is_empty() {
+        if buf.is_empty() && delta.is_none() {
             // Nothing live: keep the last estimate (its `at_host_ms` and
             // freshness say how old it is) rather than leave the renderer
             // with nothing.
             continue;
         }
         let t0 = Instant::now();
-        let result = match &mut composer {
-            ComposeJob::Full(e) => e.estimate(&buf, now, &mut clock).map(PeerOutput::Full),
-            ComposeJob::Planned(p) => p.estimate(&buf, &mut clock).map(PeerOutput::Planned),
+        let result = match (&mut composer, delta) {
+            (ComposeJob::Incremental(e), Some(d)) => e.estimate_delta(d, now, &mut clock).map(PeerOutput::Full),
+            (ComposeJob::Full(e), _) | (ComposeJob::Incremental(e), None) => e.estimate(&buf, now, &mut clock).map(PeerOutput::Full),
+            (ComposeJob::Planned(p), _) => p.estimate(&buf, &mut clock).map(PeerOutput::Planned),
         };
         match result {
             Ok(output) => {
                 let done = shared.host_now_ms();
-                let mut fresh: BTreeMap<SourceId, i64> = BTreeMap::new();
-                for smp in buf.iter().filter(|s| s.source != SELF_SOURCE) {
-                    let e = fresh.entry(smp.source).or_insert(i64::MIN);
-                    *e = (*e).max(smp.timestamp_ms);
-                }
                 {
                     let mut l = lock(&shared.e2e);
                     for (src, t) in fresh {
