@@ -87,6 +87,60 @@ fn bench(c: &mut Criterion) {
     }
     fill.finish();
 
+    // Incremental composition in a room's steady state: 8 sources, 6 frames
+    // each live (MV5: 2000 samples, 200 ms at 30 Hz, 64 px). Each update one
+    // new frame per source arrives and the oldest expires; from scratch, every
+    // live sample is composed again. Same samples, same run.
+    {
+        use gleam_core::compose::fast::IncrementalComposer;
+        use gleam_core::store::{Batch, SampleStore};
+        let policy = Policy::preset("MV5").expect("preset");
+        let params = policy.compose_params();
+        let mut views = Vec::new();
+        for v in 0..8u32 {
+            let meta = ViewMeta::looking_at_probe(1280, 720, 60.0, DVec3::ZERO, 0.03, 45.0 * f64::from(v), 20.0, 0.35);
+            let cap = capture(&env, &meta, &CaptureOptions { supersample: 1, ..CaptureOptions::default() });
+            views.push(sample_view(&cap.image, &meta, &policy.sampling(v)).expect("sizes match").0);
+        }
+        let mut store = SampleStore::new(policy.store_config());
+        let mut t = 0i64;
+        let push_round = |store: &mut SampleStore, t: i64| {
+            for (v, s) in views.iter().enumerate() {
+                let samples: Vec<Sample> = s.iter().map(|x| Sample { timestamp_ms: t, ..*x }).collect();
+                let _ = store.handle_batch(Batch { source: v as u32, timestamp_ms: t, samples }, t);
+            }
+        };
+        for _ in 0..6 {
+            push_round(&mut store, t);
+            t += 33;
+        }
+        let mut inc = IncrementalComposer::new();
+        let mut out = Composition::empty();
+        let d = inc.delta(&store, t - 33);
+        inc.apply(d, &params, &mut NoClock, &mut out).expect("compose");
+        let mut g = c.benchmark_group("incremental");
+        g.sample_size(20);
+        let mut live = Vec::new();
+        store.live_samples(t - 33, &mut live);
+        let mut fresh = ComposerKind::Fast.build();
+        g.bench_function(format!("from scratch (baseline)/{}smp", live.len()), |b| {
+            b.iter(|| {
+                fresh.compose_into(black_box(&live), &params, &mut NoClock, &mut out).expect("compose");
+            })
+        });
+        g.bench_function("one frame per source in and out", |b| {
+            b.iter(|| {
+                push_round(&mut store, t);
+                store.handle_timeout(t);
+                let d = inc.delta(&store, t);
+                inc.apply(d, &params, &mut NoClock, &mut out).expect("compose");
+                t += 33;
+                black_box(&out);
+            })
+        });
+        g.finish();
+    }
+
     // The SH stage of an estimate at the SV resolution (128 px faces): the
     // projection it always did, beside the conditioning report added by the
     // numerics suite (observed Gram matrix on 16x16 texels a face + Jacobi).
