@@ -46,8 +46,8 @@ struct ClassroomArgs {
     /// Compose as soon as samples arrive, at most once per this many ms (default: at each update interval).
     #[arg(long)]
     on_arrival_ms: Option<u64>,
-    /// Frame size of every peer's camera, WIDTHxHEIGHT.
-    #[arg(long, default_value = "320x240", value_parser = parse_size)]
+    /// Frame size of every peer's camera, WIDTHxHEIGHT (1280x720: a phone's AR camera stream).
+    #[arg(long, default_value = "1280x720", value_parser = parse_size)]
     frame_size: (usize, usize),
     /// Seconds to run.
     #[arg(long, default_value_t = 6.0)]
@@ -332,7 +332,7 @@ fn main() -> Result<()> {
         age_ms: None,
         face_res: None,
         on_arrival_ms: None,
-        frame_size: (320, 240),
+        frame_size: (1280, 720),
         duration: 6.0,
         dynamic: false,
         out: PathBuf::from("gleam-classroom"),
