@@ -1,0 +1,55 @@
+//! `gleam-sim classroom` as a user runs it: a short run prints its table and
+//! JSON; bad arguments are refused with errors that name them.
+
+use std::process::Command;
+
+fn sim(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_gleam-sim")).args(args).env("RUST_LOG", "warn").output().expect("runs")
+}
+
+#[test]
+fn a_short_classroom_run_reports_every_peer() {
+    let t = tempfile::tempdir().expect("tempdir");
+    let out = t.path().join("room");
+    let o = sim(&[
+        "classroom",
+        "--viewpoints",
+        "2",
+        "--duration",
+        "1.5",
+        "--frame-size",
+        "160x120",
+        "--on-arrival-ms",
+        "5",
+        "--json",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("composed on arrival, at most every 5 ms") && text.contains("| student-1 |"), "{text}");
+    let last = String::from_utf8_lossy(&o.stdout).lines().last().expect("json line").to_string();
+    let j: serde_json::Value = serde_json::from_str(&last).expect("json");
+    let peers = j["peers"].as_array().expect("peers");
+    assert_eq!(peers.len(), 2);
+    for p in peers {
+        assert!(p["frames_per_s"].as_f64().is_some_and(|f| f > 0.0), "{p}");
+        assert!(p["error"]["log_rmse"].as_f64().is_some_and(f64::is_finite), "{p}");
+    }
+    assert!(out.join("report.json").exists() && out.join("truth.png").exists() && out.join("student-0.exr").exists());
+}
+
+#[test]
+fn bad_classroom_arguments_are_refused_by_name() {
+    for (args, want) in [
+        (vec!["classroom", "--frame-size", "10x5"], "the width 10 is outside 16 to 4096"),
+        (vec!["classroom", "--frame-size", "640"], "expected WIDTHxHEIGHT"),
+        (vec!["classroom", "--policy", "MV9"], "MV9"),
+        (vec!["classroom", "--composer", "slow"], "--composer `slow`"),
+    ] {
+        let o = sim(&args);
+        let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert!(!o.status.success(), "{args:?} accepted: {text}");
+        assert!(text.contains(want) && !text.contains("panicked"), "{args:?}: expected `{want}` in: {text}");
+    }
+}
