@@ -64,8 +64,6 @@ pub struct Estimator {
     /// The batch-by-batch composer of [`Estimator::estimate_delta`] (the fast
     /// composer's algorithm; unused by [`Estimator::estimate`]).
     incremental: IncrementalComposer,
-    /// Its output buffers, reused.
-    incremental_out: Composition,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -78,13 +76,7 @@ impl Estimator {
     /// An estimator; `policy` must be valid ([`Policy::validate`]).
     #[must_use]
     pub fn new(policy: Policy, kind: ComposerKind) -> Estimator {
-        Estimator {
-            policy,
-            composer: kind.build(),
-            geometry: CubeGeometry::new(policy.face_res),
-            incremental: IncrementalComposer::new(),
-            incremental_out: Composition::empty(),
-        }
+        Estimator { policy, composer: kind.build(), geometry: CubeGeometry::new(policy.face_res), incremental: IncrementalComposer::new() }
     }
 
     /// The policy.
@@ -117,12 +109,9 @@ impl Estimator {
     /// result, splatting only the batches that changed). Use either this or
     /// [`Estimator::estimate`] for a stream of estimates.
     pub fn estimate_delta(&mut self, delta: Delta, now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
-        let mut out = std::mem::replace(&mut self.incremental_out, Composition::empty());
-        let r = self.incremental.apply(delta, &self.policy.compose_params(), clock, &mut out);
-        if let Err(e) = r {
-            self.incremental_out = out;
-            return Err(e);
-        }
+        // The estimate owns its map, so each composition writes a new one.
+        let mut out = Composition::empty();
+        self.incremental.apply(delta, &self.policy.compose_params(), clock, &mut out)?;
         let mut per_source = BTreeMap::new();
         let mut oldest = i64::MAX;
         let mut used = 0;
@@ -133,9 +122,7 @@ impl Estimator {
                 *per_source.entry(s.source).or_insert(0) += 1;
             }
         }
-        let e = self.finish(out.clone(), used, per_source, oldest, now_ms, clock);
-        self.incremental_out = out;
-        Ok(e)
+        Ok(self.finish(out, used, per_source, oldest, now_ms, clock))
     }
 
     /// SH, light and quality factors of a composition.

@@ -84,10 +84,6 @@ pub struct GroundTruth {
     true_irr: Vec<f32>,
     /// The SH directions.
     sh_dirs: Vec<Vec3>,
-    /// The direction of each pixel centre of `map`, row by row: computed
-    /// once, so that scoring an estimate (done many times a second by the
-    /// harness) does no trigonometry.
-    pixel_dirs: Vec<Vec3>,
     /// Per cubemap resolution seen, how its texels reduce to the comparison
     /// cells (built on first use; shared by clones, which hold the same map).
     reduce_tables: std::sync::Arc<std::sync::Mutex<Vec<std::sync::Arc<ReduceTable>>>>,
@@ -127,8 +123,7 @@ impl GroundTruth {
         reduced.for_each_texel(&mut |d, o, c| cells.push((d, o * luminance(c))));
         let true_irr =
             sh_dirs.iter().map(|&n| cells.iter().map(|&(d, w)| f64::from(w) * f64::from(n.dot(d).max(0.0))).sum::<f64>() as f32).collect();
-        let pixel_dirs = EquirectMap::from_fn(map.width, map.height, |d| d).pixels;
-        Ok(GroundTruth { map, reduced, sh, light, sh_irr, true_irr, sh_dirs, pixel_dirs, reduce_tables: Default::default() })
+        Ok(GroundTruth { map, reduced, sh, light, sh_irr, true_irr, sh_dirs, reduce_tables: Default::default() })
     }
 
     /// Errors of an estimated cubemap.
@@ -149,9 +144,8 @@ impl GroundTruth {
     }
 
     /// `est` resampled (nearest texel) at every pixel of the true map, then
-    /// area-averaged to the comparison resolution. The same as
-    /// `EquirectMap::from_fn(w, h, |d| est.sample_nearest(d))` with the
-    /// directions taken from the table.
+    /// area-averaged to the comparison resolution: the figures of
+    /// `EquirectMap::from_fn(w, h, |d| est.sample_nearest(d)).area_average(..)`.
     ///
     /// Computed as `Σ_t W_ct L_t / Σ_t W_ct` with `W_ct` the summed solid angle
     /// of the pixels of cell `c` whose nearest texel is `t` (a table built
@@ -182,12 +176,14 @@ impl GroundTruth {
         }
         let (w, h) = (self.reduced.width, self.reduced.height);
         let (bx, by) = (self.map.width / w, self.map.height / h);
-        let mut all: Vec<(usize, u32, f64)> = Vec::with_capacity(self.pixel_dirs.len());
+        // The pixel centres' directions, as `EquirectMap::from_fn` computes them.
+        let dirs = EquirectMap::from_fn(self.map.width, self.map.height, |d| d).pixels;
+        let mut all: Vec<(usize, u32, f64)> = Vec::with_capacity(dirs.len());
         for j in 0..self.map.height {
             let wt = crate::geom::equirect_row_solid_angle(j, self.map.width, self.map.height);
             for i in 0..self.map.width {
                 let c = (j / by) * w + i / bx;
-                let t = match crate::cubemap::try_dir_to_face(self.pixel_dirs[j * self.map.width + i]) {
+                let t = match crate::cubemap::try_dir_to_face(dirs[j * self.map.width + i]) {
                     Some((face, sc, tc)) => {
                         let (ti, tj) = crate::cubemap::face_texel(sc, tc, res);
                         ((face as usize * res + tj) * res + ti) as u32
@@ -206,7 +202,6 @@ impl GroundTruth {
                 (Some(l), Some(e)) if l == (c, t) => e.1 += wt,
                 _ => {
                     entries.push((t, wt));
-                    cells[c + 1] = entries.len();
                     last = Some((c, t));
                 }
             }

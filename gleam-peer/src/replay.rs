@@ -264,12 +264,6 @@ struct PlannedQuality<'a> {
     times_ms: [f64; 4],
 }
 
-/// File name of the prefiltered level of roughness `r`.
-#[must_use]
-pub fn prefiltered_name(r: f32) -> String {
-    format!("estimate-ggx-{r:.2}.exr")
-}
-
 /// Writes the latest estimate (if any) and the status; true when an estimate was written.
 fn write_outputs(peer: &Peer, opts: &RunOptions) -> Result<bool, RunError> {
     files::write_json(&opts.out.join("status.json"), &peer.status())?;
@@ -291,8 +285,7 @@ fn write_outputs(peer: &Peer, opts: &RunOptions) -> Result<bool, RunError> {
                 write_map(m, opts)?;
             }
             for (r, level) in &p.prefiltered {
-                let map = EquirectMap::from_cubemap(level, (opts.width / 2).max(16) & !1);
-                files::write_exr(&opts.out.join(prefiltered_name(*r)), map.width, map.height, &map.pixels)?;
+                crate::scene::write_prefiltered(&opts.out.join(crate::scene::prefiltered_name("estimate", *r)), level, opts.width)?;
             }
             let plan = opts.config.plan.as_ref().ok_or_else(|| RunError::Argument("a planned estimate without a plan".into()))?;
             let f = PlannedFile {

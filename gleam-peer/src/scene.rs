@@ -66,11 +66,10 @@ pub fn unwrap_scene(opts: &UnwrapOptions, scene: &Scene, composer: ComposerKind)
             outputs.push(p.clone());
         }
     }
+    let stem = opts.out.file_stem().and_then(|s| s.to_str()).unwrap_or("map");
     for (r, level) in &e.prefiltered {
-        let map = EquirectMap::from_cubemap(level, (opts.width / 2).max(16) & !1);
-        let stem = opts.out.file_stem().and_then(|s| s.to_str()).unwrap_or("map");
-        let p = opts.out.with_file_name(format!("{stem}-ggx-{r:.2}.exr"));
-        files::write_exr(&p, map.width, map.height, &map.pixels)?;
+        let p = opts.out.with_file_name(prefiltered_name(stem, *r));
+        write_prefiltered(&p, level, opts.width)?;
         outputs.push(p);
     }
     if let (Some(p), Some(sh)) = (&opts.sh, &e.sh) {
@@ -86,6 +85,19 @@ pub fn unwrap_scene(opts: &UnwrapOptions, scene: &Scene, composer: ComposerKind)
         _ => None,
     };
     Ok(SceneReport { plan, samples: live.len(), sample_ms, stage_ms: e.times_ms, coverage: e.coverage, sh_max_rel, outputs, not_written })
+}
+
+/// File name of the GGX level of roughness `r` beside a map named `stem`.
+#[must_use]
+pub fn prefiltered_name(stem: &str, r: f32) -> String {
+    format!("{stem}-ggx-{r:.2}.exr")
+}
+
+/// Writes a GGX level as an equirectangular EXR at half the map's `width`
+/// (a level is smooth at the scale of its lobe).
+pub fn write_prefiltered(path: &Path, level: &gleam_core::cubemap::Cubemap, width: usize) -> Result<(), FileError> {
+    let map = EquirectMap::from_cubemap(level, (width / 2).max(16) & !1);
+    files::write_exr(path, map.width, map.height, &map.pixels)
 }
 
 /// A plan as text: its policy, what it computes, and what it leaves out and why.

@@ -76,11 +76,9 @@ pub struct Figures {
     pub recovery_ms: f64,
 }
 
-/// One measured point.
-#[derive(Debug, Clone, Serialize)]
-pub struct Point {
-    /// Map.
-    pub map: String,
+/// What a point was measured with (all but the map).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Setting {
     /// Policy name.
     pub policy: String,
     /// Viewpoints.
@@ -89,6 +87,16 @@ pub struct Point {
     pub composer: &'static str,
     /// Dynamic lighting.
     pub dynamic: bool,
+}
+
+/// One measured point.
+#[derive(Debug, Clone, Serialize)]
+pub struct Point {
+    /// Map.
+    pub map: String,
+    /// Policy, viewpoints, composer, lighting.
+    #[serde(flatten)]
+    pub setting: Setting,
     /// The figures.
     #[serde(flatten)]
     pub figures: Figures,
@@ -138,10 +146,7 @@ pub fn run(cfg: &ReportConfig) -> Result<Vec<Point>> {
                         let never = r.peers.iter().map(|p| p.recovery_ms.iter().filter(|x| x.is_none()).count()).sum();
                         points.push(Point {
                             map: map.clone(),
-                            policy: pname.clone(),
-                            viewpoints: n,
-                            composer: composer.name(),
-                            dynamic,
+                            setting: Setting { policy: pname.clone(), viewpoints: n, composer: composer.name(), dynamic },
                             figures: Figures {
                                 final_log_rmse: mean(r.peers.iter().filter_map(|p| p.error.map(|e| e.log_rmse as f64))),
                                 run_log_rmse: mean(r.peers.iter().map(|p| p.mean_log_rmse)),
@@ -191,14 +196,9 @@ fn downsample(env: &EquirectMap, width: usize) -> EquirectMap {
 /// A point averaged over maps.
 #[derive(Debug, Clone, Serialize)]
 pub struct Aggregate {
-    /// Policy.
-    pub policy: String,
-    /// Viewpoints.
-    pub viewpoints: usize,
-    /// Composer.
-    pub composer: &'static str,
-    /// Dynamic lighting.
-    pub dynamic: bool,
+    /// Policy, viewpoints, composer, lighting.
+    #[serde(flatten)]
+    pub setting: Setting,
     /// Means over the maps.
     #[serde(flatten)]
     pub figures: Figures,
@@ -210,20 +210,16 @@ pub struct Aggregate {
 /// composition time dominate), separately for static and dynamic lighting.
 #[must_use]
 pub fn aggregate(points: &[Point]) -> Vec<Aggregate> {
-    let mut keys: Vec<(String, usize, &'static str, bool)> = Vec::new();
+    let mut keys: Vec<&Setting> = Vec::new();
     for p in points {
-        let k = (p.policy.clone(), p.viewpoints, p.composer, p.dynamic);
-        if !keys.contains(&k) {
-            keys.push(k);
+        if !keys.contains(&&p.setting) {
+            keys.push(&p.setting);
         }
     }
     let mut out: Vec<Aggregate> = keys
         .into_iter()
-        .map(|(policy, viewpoints, composer, dynamic)| {
-            let sel: Vec<&Point> = points
-                .iter()
-                .filter(|p| p.policy == policy && p.viewpoints == viewpoints && p.composer == composer && p.dynamic == dynamic)
-                .collect();
+        .map(|setting| {
+            let sel: Vec<&Point> = points.iter().filter(|p| &p.setting == setting).collect();
             let m = |f: &dyn Fn(&Figures) -> f64| mean(sel.iter().map(|p| f(&p.figures)));
             Aggregate {
                 figures: Figures {
@@ -237,10 +233,7 @@ pub fn aggregate(points: &[Point]) -> Vec<Aggregate> {
                     e2e_p99_ms: m(&|p| p.e2e_p99_ms),
                     recovery_ms: m(&|p| p.recovery_ms),
                 },
-                policy,
-                viewpoints,
-                composer,
-                dynamic,
+                setting: setting.clone(),
                 pareto: false,
             }
         })
@@ -249,7 +242,7 @@ pub fn aggregate(points: &[Point]) -> Vec<Aggregate> {
     for a in &mut out {
         a.pareto = !snapshot.iter().any(|b| {
             let (fa, fb) = (&a.figures, &b.figures);
-            b.dynamic == a.dynamic
+            b.setting.dynamic == a.setting.dynamic
                 && fb.run_log_rmse <= fa.run_log_rmse
                 && fb.compose_ms <= fa.compose_ms
                 && (fb.run_log_rmse < fa.run_log_rmse || fb.compose_ms < fa.compose_ms)
@@ -272,7 +265,7 @@ pub fn write(out: &Path, points: &[Point], agg: &[Aggregate], command: &str) -> 
     let _ = writeln!(s, "Error: log-radiance RMSE against the true map, mean over the peers, of every estimate scored during the run (\"run\") and of the final estimate (\"final\"). ");
     let _ = writeln!(s, "Times: composition per estimate, measured update interval, end-to-end latency from a capture at one peer to the first map of another that uses it; recovery: time after a lamp switch until the error is within 10 % of its new steady state. `*` marks the Pareto front of run error against composition time.\n");
     for dynamic in [false, true] {
-        let sel: Vec<&Aggregate> = agg.iter().filter(|a| a.dynamic == dynamic).collect();
+        let sel: Vec<&Aggregate> = agg.iter().filter(|a| a.setting.dynamic == dynamic).collect();
         if sel.is_empty() {
             continue;
         }
@@ -285,9 +278,9 @@ pub fn write(out: &Path, points: &[Point], agg: &[Aggregate], command: &str) -> 
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                a.policy,
-                a.viewpoints,
-                a.composer,
+                a.setting.policy,
+                a.setting.viewpoints,
+                a.setting.composer,
                 f(g.run_log_rmse, 4),
                 f(g.final_log_rmse, 4),
                 f(g.sh_max_rel, 4),
@@ -341,7 +334,7 @@ fn plot(path: &Path, agg: &[Aggregate]) -> Result<()> {
     for (label, comp, dynamic, colour) in series {
         let sel: Vec<(f64, f64)> = pts
             .iter()
-            .filter(|a| a.composer == comp && a.dynamic == dynamic)
+            .filter(|a| a.setting.composer == comp && a.setting.dynamic == dynamic)
             .map(|a| (a.figures.compose_ms, a.figures.run_log_rmse))
             .collect();
         if sel.is_empty() {
@@ -354,8 +347,11 @@ fn plot(path: &Path, agg: &[Aggregate]) -> Result<()> {
             .legend(move |(x, y)| Circle::new((x, y), 4, colour.filled()));
     }
     for dynamic in [false, true] {
-        let mut front: Vec<(f64, f64)> =
-            pts.iter().filter(|a| a.pareto && a.dynamic == dynamic).map(|a| (a.figures.compose_ms, a.figures.run_log_rmse)).collect();
+        let mut front: Vec<(f64, f64)> = pts
+            .iter()
+            .filter(|a| a.pareto && a.setting.dynamic == dynamic)
+            .map(|a| (a.figures.compose_ms, a.figures.run_log_rmse))
+            .collect();
         front.sort_by(|a, b| a.0.total_cmp(&b.0));
         if front.len() > 1 {
             let style = if dynamic { BLACK.mix(0.4).stroke_width(2) } else { BLACK.stroke_width(2) };

@@ -128,6 +128,8 @@ impl FastComposer {
 /// The buffers one splat writes.
 struct Splat<'a> {
     acc: &'a mut [DVec4],
+    /// Bits of the texels given a weight (empty: not kept, as the incremental
+    /// composer resolves every texel from its counts).
     touched: &'a mut [u64],
     exact: &'a mut Vec<(u32, f32, Vec3)>,
     /// +1 to add samples, -1 to take them out again (incremental composition).
@@ -237,8 +239,9 @@ impl Splat<'_> {
             // Mark the row's run of texels touched, a word at a time (a bit
             // per texel would chain a read-modify-write through one word).
             // An exact hit's texel is marked too: the resolve overrides it.
-            let (k0, k1) = (row + i0 as usize, row + i1 as usize);
-            mark_run(self.touched, k0, k1);
+            if !self.touched.is_empty() {
+                mark_run(self.touched, row + i0 as usize, row + i1 as usize);
+            }
         }
     }
 }
@@ -258,19 +261,7 @@ impl Composer for FastComposer {
         let n = 6 * res * res;
         let half = res as f32 * 0.5;
         self.exact.clear();
-        self.order.clear();
-        self.placed.clear();
-        for (idx, s) in samples.iter().enumerate() {
-            if !sample_is_valid(s) {
-                continue;
-            }
-            if let Some(p) = place(s.dir, res) {
-                let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
-                self.order.push(((key as u64) << 32) | self.placed.len() as u64);
-                self.placed.push((idx as u32, p));
-            }
-        }
-        self.order.sort_unstable();
+        self.place_sorted(samples, res);
         let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact, sign: 1.0, count: &mut [] };
         for &o in &self.order {
             let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
@@ -322,9 +313,35 @@ impl Composer for FastComposer {
             }
         }
         let resolve_ms = lap.lap_ms();
+        self.finish(out, res, [splat_ms, resolve_ms], &mut lap);
+        Ok(())
+    }
+}
 
+impl FastComposer {
+    /// Places the valid samples on the cube: `placed` in input order, `order`
+    /// their indices sorted by texel (ties in input order).
+    fn place_sorted(&mut self, samples: &[Sample], res: usize) {
+        self.order.clear();
+        self.placed.clear();
+        for (idx, s) in samples.iter().enumerate() {
+            if !sample_is_valid(s) {
+                continue;
+            }
+            if let Some(p) = place(s.dir, res) {
+                let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
+                self.order.push(((key as u64) << 32) | self.placed.len() as u64);
+                self.placed.push((idx as u32, p));
+            }
+        }
+        self.order.sort_unstable();
+    }
+
+    /// From the resolved texels (`reached_list`, `resolved`): fills the rest,
+    /// writes the map, its coverage and the stage times.
+    fn finish(&mut self, out: &mut Composition, res: usize, [splat_ms, resolve_ms]: [f64; 2], lap: &mut Lap<'_>) {
         out.cubemap.res = res;
-        out.cubemap.texels.resize(n, Vec3::ZERO);
+        out.cubemap.texels.resize(6 * res * res, Vec3::ZERO);
         self.fill(&mut out.cubemap.texels, res);
         for (&k, &v) in self.reached_list.iter().zip(&self.resolved) {
             out.cubemap.texels[k as usize] = v;
@@ -333,7 +350,6 @@ impl Composer for FastComposer {
         let covered: f64 = self.reached_list.iter().map(|&k| f64::from(self.texel_solid_angle[k as usize])).sum();
         out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
         out.times = StageTimes { splat_ms, resolve_ms, fill_ms, ..StageTimes::default() };
-        Ok(())
     }
 }
 
@@ -588,8 +604,6 @@ pub struct IncrementalComposer {
     held: BTreeMap<BatchKey, Vec<Sample>>,
     /// Compositions since the last rebuild.
     since_rebuild: u32,
-    /// Scratch: touched bits the splat marks (unused here) and exact hits of one batch.
-    touched: Vec<u64>,
     /// Scratch: exact hits of the batch being splatted.
     exact: Vec<(u32, f32, Vec3)>,
 }
@@ -665,7 +679,6 @@ impl IncrementalComposer {
                 v.clear();
                 v.resize(n, 0);
             }
-            self.touched = vec![0; n.div_ceil(64)];
             self.params = Some(*params);
             self.since_rebuild = 0;
             let held = std::mem::take(&mut self.held);
@@ -706,16 +719,7 @@ impl IncrementalComposer {
             }
         }
         let resolve_ms = lap.lap_ms();
-        out.cubemap.res = res;
-        out.cubemap.texels.resize(n, Vec3::ZERO);
-        self.inner.fill(&mut out.cubemap.texels, res);
-        for (&k, &v) in self.inner.reached_list.iter().zip(&self.inner.resolved) {
-            out.cubemap.texels[k as usize] = v;
-        }
-        let fill_ms = lap.lap_ms();
-        let covered: f64 = self.inner.reached_list.iter().map(|&k| f64::from(self.inner.texel_solid_angle[k as usize])).sum();
-        out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
-        out.times = StageTimes { splat_ms, resolve_ms, fill_ms, ..StageTimes::default() };
+        self.inner.finish(out, res, [splat_ms, resolve_ms], &mut lap);
         Ok(())
     }
 
@@ -723,26 +727,17 @@ impl IncrementalComposer {
     fn splat_batch(&mut self, samples: &[Sample], params: &ComposeParams, sign: f64) {
         let res = params.face_res;
         let half = res as f32 * 0.5;
-        let mut placed: Vec<(u32, u32, Placed)> = Vec::with_capacity(samples.len());
-        for (idx, s) in samples.iter().enumerate() {
-            if sample_is_valid(s) {
-                if let Some(p) = place(s.dir, res) {
-                    let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
-                    placed.push((key as u32, idx as u32, p));
-                }
-            }
-        }
-        placed.sort_unstable_by_key(|e| (e.0, e.1));
+        self.inner.place_sorted(samples, res);
         self.exact.clear();
-        let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact, sign, count: &mut self.count };
-        for (_, idx, p) in &placed {
-            sp.sample(&samples[*idx as usize], p, res, params, half);
+        let mut sp = Splat { acc: &mut self.acc, touched: &mut [], exact: &mut self.exact, sign, count: &mut self.count };
+        for &o in &self.inner.order {
+            let (idx, p) = self.inner.placed[(o & 0xffff_ffff) as usize];
+            sp.sample(&samples[idx as usize], &p, res, params, half);
         }
         for &(k, r, v) in &self.exact {
             let k = k as usize;
             self.exact_acc[k] += v.as_dvec3().extend(1.0) * f64::from(r);
             self.exact_count[k] += if r < 0.0 { -1 } else { 1 };
         }
-        self.touched.fill(0);
     }
 }

@@ -569,12 +569,16 @@ fn compose_loop(shared: Arc<Shared>, policy: Policy, mut composer: ComposeJob, o
             store.handle_timeout(now);
             match &composer {
                 ComposeJob::Incremental(e) => {
-                    if store.live_batches(now).next().is_some() {
-                        delta = Some(e.delta(&store, now));
-                        for (_, b) in store.live_batches(now).filter(|(_, b)| b.source != SELF_SOURCE) {
+                    let mut any = false;
+                    for (_, b) in store.live_batches(now) {
+                        any = true;
+                        if b.source != SELF_SOURCE {
                             let t = fresh.entry(b.source).or_insert(i64::MIN);
                             *t = (*t).max(b.timestamp_ms);
                         }
+                    }
+                    if any {
+                        delta = Some(e.delta(&store, now));
                     }
                 }
                 _ => {
