@@ -27,7 +27,9 @@ impl Clock for NoClock {
 pub struct StageTimes {
     /// Projecting and splatting the samples (IDW accumulation).
     pub splat_ms: f64,
-    /// Dividing the sums into texel values.
+    /// Dividing the sums into texel values (0 where a composer resolves
+    /// while it splats, as the fast composer does from scratch: then
+    /// `splat_ms` covers both).
     pub resolve_ms: f64,
     /// Filling the texels no sample reached.
     pub fill_ms: f64,

@@ -7,23 +7,33 @@
 //!   the adjacent face across that edge, at the unfolded distance (equal to
 //!   `(R / 2) |c(x) - c(x_i)|_1`, see [`super`]). Sums are f64 (weights are
 //!   computed in f32, relative error 6e-8), so a texel reached by 10⁵
-//!   samples keeps its weighted mean to ~1e-7 relative. Only the texels
-//!   touched are visited afterwards, and reset.
+//!   samples keeps its weighted mean to ~1e-7 relative.
+//! * **A window of rows.** Composing from scratch, the samples are sorted by
+//!   texel, so the sums of the sample's own face live in a window of a few
+//!   rows (a few KiB, in L1) and a row is resolved as soon as the window has
+//!   passed it; contributions across edges are collected first and merged
+//!   into their rows. No sums are kept for the whole map. (The
+//!   [`IncrementalComposer`] keeps sums for every texel: it adds and
+//!   subtracts batches.)
 //! * **Resolve.** As the reference: exact hits win, else `sum w u / sum w`.
+//!   Each resolved texel is written to the map, counted in the coverage and
+//!   seeds its parent in the fill's pyramid in the same step.
 //! * **Fill**: the reference fills each empty texel with the nearest sample
 //!   by a search over all samples; this finds (nearly) the same in time
 //!   linear in the texels, with a pyramid of nearest seeds. A *seed* is a
 //!   reached texel: its value and its direction. Pull: each level (faces of
-//!   `ceil(R / 2)`, down to 8 texels or fewer; level 1 is built by scattering
-//!   the reached texels, not by reading every texel) keeps, per texel, the
-//!   seed of its children nearest to its centre. At the top level a texel
+//!   `ceil(R / 2)`, down to 8 texels or fewer) keeps, per texel, the seed of
+//!   its children nearest to its centre; level 1 takes the first reached
+//!   child as the texels are resolved (any child lies within the parent,
+//!   and the seed keeps the child's own direction). At the top level a texel
 //!   with no seed takes the nearest seed over all faces (brute force over at
 //!   most 384 texels). Push: going back down, each texel without a seed takes
 //!   the nearest of the seeds of its parent and the parent's three neighbours
 //!   on its side, and, on a face edge, of the coarse texels just across the
 //!   edge (seeds cross seams at every level);
 //!   the finest level copies its parent's seed (a search there would cost
-//!   more than the splat). Measured against the brute-force search (test
+//!   more than the splat). Seeds and directions are `Vec4`, chosen with SIMD
+//!   dot products and selects: which candidate wins is unpredictable. Measured against the brute-force search (test
 //!   `fast_fill_finds_the_nearest_sample`): most empty texels get the same
 //!   sample and the rest one within a few texel angles as near. A nearest fill
 //!   (rather than a mean of the block) keeps a bright sample from leaking into
@@ -37,30 +47,42 @@ use crate::clock::{Clock, Lap, StageTimes};
 use crate::cubemap::{CubeGeometry, Face};
 use crate::sampling::Sample;
 use crate::store::{sample_is_valid, BatchKey, SampleStore};
-use glam::{DVec3, DVec4, Vec3};
+use glam::{DVec3, DVec4, Vec3, Vec4};
 use std::collections::BTreeMap;
 
 /// The top level of the pull-push pyramid has faces of at most this many texels.
 const TOP_RES: usize = 8;
 
-/// One pyramid level.
+/// One pyramid level. Directions and values are `Vec4` so that the nearest
+/// seed is chosen with SIMD dot products and selects.
 #[derive(Debug, Default, Clone)]
 struct Level {
     /// Face resolution.
     res: usize,
-    /// Unit direction of each texel centre.
-    dirs: Vec<Vec3>,
-    /// The value of each texel's seed.
-    value: Vec<Vec3>,
-    /// The direction of each texel's seed: the reached finest texel nearest
-    /// to it found so far; zero for none.
-    seed: Vec<Vec3>,
+    /// Unit direction of each texel centre, `w = 1`.
+    dirs: Vec<Vec4>,
+    /// The value of each texel's seed (`w` unused).
+    value: Vec<Vec4>,
+    /// The direction of each texel's seed (the reached finest texel nearest
+    /// to it found so far), `w = 0`; [`NO_SEED`] for none.
+    seed: Vec<Vec4>,
 }
+
+/// A texel without a seed: its dot product with any texel direction
+/// (`w = 1`) is [`NO_SEED_SCORE`], below that of any unit seed (≥ −1).
+const NO_SEED: Vec4 = Vec4::new(0.0, 0.0, 0.0, -4.0);
+/// The score of [`NO_SEED`].
+const NO_SEED_SCORE: f32 = -4.0;
 
 impl Level {
     fn new(res: usize) -> Level {
         let n = 6 * res * res;
-        Level { res, dirs: CubeGeometry::new(res).dirs, value: vec![Vec3::ZERO; n], seed: vec![Vec3::ZERO; n] }
+        Level {
+            res,
+            dirs: CubeGeometry::new(res).dirs.iter().map(|d| d.extend(1.0)).collect(),
+            value: vec![Vec4::ZERO; n],
+            seed: vec![NO_SEED; n],
+        }
     }
 }
 
@@ -69,18 +91,21 @@ impl Level {
 pub struct FastComposer {
     /// Per-resolution tables for the last resolution used.
     geometry: Option<CubeGeometry>,
-    /// IDW sums per texel: (sum w u_r, sum w u_g, sum w u_b, sum w). All zero
-    /// between calls: only the texels marked in `touched` are reset.
-    acc: Vec<DVec4>,
-    /// One bit per texel: given a weight by this call (set without a branch;
-    /// 12 KiB for 128-texel faces, so it stays in L1).
-    touched: Vec<u64>,
-    /// Exact hits: (texel, weight, radiance).
+    /// IDW sums, (sum w u_r, sum w u_g, sum w u_b, sum w), for a window of
+    /// rows of the face being splatted (a few KiB: it stays in L1, where
+    /// sums for every texel would not). All zero between rows.
+    rows: Vec<DVec4>,
+    /// Per window slot: the columns given any weight, `[lo, hi)`.
+    used: Vec<(u32, u32)>,
+    /// Contributions across face edges: (texel, sums), sorted by texel
+    /// before the rows are resolved.
+    spill: Vec<(u32, DVec4)>,
+    /// Exact hits across face edges: (texel, weight, radiance), sorted by
+    /// texel before the rows are resolved.
     exact: Vec<(u32, f32, Vec3)>,
-    /// Resolved values of the reached texels, parallel to `reached_list`.
-    resolved: Vec<Vec3>,
-    /// The reached texels (touched, plus exact hits), each once.
-    reached_list: Vec<u32>,
+    /// Exact hits on the samples' own faces, made in texel order by the
+    /// window pass.
+    exact_own: Vec<(u32, f32, Vec3)>,
     /// Pyramid levels above the finest (index 0 is the first coarser one).
     levels: Vec<Level>,
     /// The valid samples placed on the cube, in input order.
@@ -90,11 +115,8 @@ pub struct FastComposer {
     /// one are deliberately incoherent in space). Plain integers sort several
     /// times faster than the placed records.
     order: Vec<u64>,
-    /// For each finest texel, its parent's index in level 1 (no divisions in
-    /// the hot loop).
-    parent: Vec<u32>,
-    /// Solid angle of each finest texel over all faces.
-    texel_solid_angle: Vec<f32>,
+    /// Texel directions and solid angles of the resolution in use.
+    faces: FaceTables,
 }
 
 impl FastComposer {
@@ -102,42 +124,90 @@ impl FastComposer {
         if self.geometry.as_ref().is_some_and(|g| g.res == res) {
             return;
         }
-        self.geometry = Some(CubeGeometry::new(res));
-        self.acc = vec![DVec4::ZERO; 6 * res * res];
-        self.touched = vec![0; (6 * res * res).div_ceil(64)];
+        let geo = CubeGeometry::new(res);
+        self.faces = FaceTables::new(&geo);
+        self.geometry = Some(geo);
         self.levels.clear();
         let mut r = res;
         while r > TOP_RES {
             r = r.div_ceil(2);
             self.levels.push(Level::new(r));
         }
-        let cr = self.levels.first().map_or(res, |l| l.res);
-        self.parent.clear();
-        self.texel_solid_angle.clear();
-        for f in 0..6 {
-            for j in 0..res {
-                for i in 0..res {
-                    self.parent.push(((f * cr + j / 2) * cr + i / 2) as u32);
-                    self.texel_solid_angle.push(self.geometry.as_ref().map_or(0.0, |g| g.solid_angle[j * res + i]));
-                }
-            }
-        }
     }
 }
 
-/// The buffers one splat writes.
-struct Splat<'a> {
+/// Where a splat's weighted contributions go.
+trait Sink {
+    /// Adds `c = (w u, w)` (signed) to texel `k`, at row `j` and column `i`
+    /// of its face; `own`: the sample's own face (else an adjacent face,
+    /// reached across an edge).
+    fn add(&mut self, own: bool, j: usize, i: usize, k: usize, c: DVec4);
+    /// An exact hit of texel `k`: weight `r` (signed), radiance `v`.
+    fn exact(&mut self, k: u32, r: f32, v: Vec3);
+}
+
+/// Sums kept for every texel (incremental composition: batches are added
+/// and subtracted).
+struct AccSink<'a> {
+    /// Signed IDW sums per texel.
     acc: &'a mut [DVec4],
-    /// Bits of the texels given a weight (empty: not kept, as the incremental
-    /// composer resolves every texel from its counts).
-    touched: &'a mut [u64],
-    exact: &'a mut Vec<(u32, f32, Vec3)>,
-    /// +1 to add samples, -1 to take them out again (incremental composition).
-    sign: f64,
-    /// Per-texel count of IDW contributions (incremental composition only;
-    /// empty otherwise): whether a texel is reached must not depend on a sum
-    /// that additions and subtractions leave at a rounding residue.
+    /// IDW contributions per texel: whether a texel is reached must not
+    /// depend on a sum that additions and subtractions leave at a rounding
+    /// residue.
     count: &'a mut [i32],
+    /// +1 when adding, -1 when subtracting.
+    step: i32,
+    /// Exact hits: (texel, signed weight, radiance).
+    exact: &'a mut Vec<(u32, f32, Vec3)>,
+}
+
+impl Sink for AccSink<'_> {
+    #[inline(always)]
+    fn add(&mut self, _own: bool, _j: usize, _i: usize, k: usize, c: DVec4) {
+        self.acc[k] += c;
+        self.count[k] += self.step;
+    }
+    #[inline(always)]
+    fn exact(&mut self, k: u32, r: f32, v: Vec3) {
+        self.exact.push((k, r, v));
+    }
+}
+
+/// Sums for a window of rows of one face (composition from scratch: the
+/// samples arrive sorted by texel, so a row is final once the window has
+/// passed it). Contributions across an edge go to a list instead.
+struct WindowSink<'a> {
+    /// `mask + 1` rows of sums; row `j` of the face lives in slot `j & mask`.
+    rows: &'a mut [DVec4],
+    /// Per slot, the columns given any weight, `[lo, hi)` (`lo >= hi`: none),
+    /// so a row's resolve scans only those.
+    used: &'a mut [(u32, u32)],
+    /// Slots minus one (a power of two minus one).
+    mask: usize,
+    /// Face resolution.
+    res: usize,
+    /// Contributions to adjacent faces: (texel, sums).
+    spill: &'a mut Vec<(u32, DVec4)>,
+    /// Exact hits: (texel, weight, radiance).
+    exact: &'a mut Vec<(u32, f32, Vec3)>,
+}
+
+impl Sink for WindowSink<'_> {
+    #[inline(always)]
+    fn add(&mut self, own: bool, j: usize, i: usize, k: usize, c: DVec4) {
+        if own {
+            let slot = j & self.mask;
+            self.rows[slot * self.res + i] += c;
+            let u = &mut self.used[slot];
+            *u = (u.0.min(i as u32), u.1.max(i as u32 + 1));
+        } else {
+            self.spill.push((k as u32, c));
+        }
+    }
+    #[inline(always)]
+    fn exact(&mut self, k: u32, r: f32, v: Vec3) {
+        self.exact.push((k, r, v));
+    }
 }
 
 /// `floor(x)` for `|x| < 4096` without a libm call.
@@ -146,102 +216,95 @@ fn floor_small(x: f32) -> i32 {
     (x + 4096.0) as i32 - 4096
 }
 
-/// Sets bits `k0..=k1` of `bits`.
-#[inline]
-fn mark_run(bits: &mut [u64], k0: usize, k1: usize) {
-    let (w0, w1) = (k0 >> 6, k1 >> 6);
-    let lo = u64::MAX << (k0 & 63);
-    let hi = u64::MAX >> (63 - (k1 & 63));
-    if w0 == w1 {
-        bits[w0] |= lo & hi;
-    } else {
-        bits[w0] |= lo;
-        for w in &mut bits[w0 + 1..w1] {
-            *w = u64::MAX;
+/// Which parts of a sample's splat to make.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Parts {
+    /// Its own face and across edges.
+    All,
+    /// Its own face only.
+    Own,
+    /// Across edges only.
+    Across,
+}
+
+/// Adds sample `s`, placed at `p`, to its own face and, within reach of an
+/// edge, to the adjacent face unfolded about that edge (or only the `parts`
+/// asked for); `sign` +1 adds, -1 takes the sample out again.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn splat_sample<S: Sink>(sink: &mut S, s: &Sample, p: &Placed, res: usize, params: &ComposeParams, half: f32, sign: f64, parts: Parts) {
+    let radius = params.radius;
+    let wscale = sharpness_weight(s, res, params);
+    if parts != Parts::Across {
+        splat_face(sink, s, wscale, p.face, p.px, p.py, res, radius, sign, true);
+    }
+    // Far from every edge (the common case) nothing crosses one: each edge
+    // is `px`, `py`, `R - px` or `R - py` texels away (the margin covers
+    // rounding; nearer samples take the exact test below).
+    let r = res as f32;
+    if parts == Parts::Own || p.px.min(p.py).min(r - p.px).min(r - p.py) + 0.5 > radius + 1e-3 {
+        return;
+    }
+    // Across each edge within reach: unfold about the shared edge.
+    let (a, sa) = p.face.axis_sign();
+    for f2 in Face::ALL {
+        let (a2, s2) = f2.axis_sign();
+        if a2 == a {
+            continue;
         }
-        bits[w1] |= hi;
+        let gap = 1.0 - s2 * p.cube[a2]; // cube units from the edge, >= 0
+        if (gap * half + 0.5) > radius {
+            continue;
+        }
+        let mut q = p.cube;
+        q[a2] = s2;
+        q[a] = sa * (1.0 + gap);
+        let (sc, tc) = f2.coords_on_plane(q);
+        splat_face(sink, s, wscale, f2, (sc + 1.0) * half, (tc + 1.0) * half, res, radius, sign, false);
     }
 }
 
-impl Splat<'_> {
-    /// Adds sample `s`, placed at `p`, to its own face and, within reach of an
-    /// edge, to the adjacent face unfolded about that edge.
-    fn sample(&mut self, s: &Sample, p: &Placed, res: usize, params: &ComposeParams, half: f32) {
-        let radius = params.radius;
-        let wscale = sharpness_weight(s, res, params);
-        self.one(s, wscale, p.face, p.px, p.py, res, radius);
-        // Across each edge within reach: unfold about the shared edge.
-        let (a, sa) = p.face.axis_sign();
-        for f2 in Face::ALL {
-            let (a2, s2) = f2.axis_sign();
-            if a2 == a {
-                continue;
-            }
-            let gap = 1.0 - s2 * p.cube[a2]; // cube units from the edge, >= 0
-            if (gap * half + 0.5) > radius {
-                continue;
-            }
-            let mut q = p.cube;
-            q[a2] = s2;
-            q[a] = sa * (1.0 + gap);
-            let (sc, tc) = f2.coords_on_plane(q);
-            self.one(s, wscale, f2, (sc + 1.0) * half, (tc + 1.0) * half, res, radius);
+/// Adds sample `s` (weight factor `wscale`) to the texels of `face` within
+/// Manhattan distance `radius` of `(px, py)` (texel units; may lie off the
+/// face for an unfolded neighbour), walked as row slices.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn splat_face<S: Sink>(sink: &mut S, s: &Sample, wscale: f32, face: Face, px: f32, py: f32, res: usize, radius: f32, sign: f64, own: bool) {
+    let base = face as usize * res * res;
+    let u = s.radiance.as_dvec3().extend(1.0) * sign;
+    let r = s.reliability * wscale;
+    let (ix, iy) = (floor_small(px), floor_small(py));
+    let (fx, fy) = (px - ix as f32, py - iy as f32);
+    let res_i = res as i32;
+    // Offsets dj with |dj + 0.5 - fy| <= radius.
+    for dj in -floor_small(-(fy - 0.5 - radius))..=floor_small(fy - 0.5 + radius) {
+        let j = iy + dj;
+        if j < 0 || j >= res_i {
+            continue;
         }
-    }
-
-    /// Adds sample `s` (weight factor `wscale`) to the texels of `face` within
-    /// Manhattan distance `radius` of `(px, py)` (texel units; may lie off the
-    /// face for an unfolded neighbour), walked as row slices.
-    #[allow(clippy::too_many_arguments)]
-    fn one(&mut self, s: &Sample, wscale: f32, face: Face, px: f32, py: f32, res: usize, radius: f32) {
-        let base = face as usize * res * res;
-        let u = s.radiance.as_dvec3().extend(1.0) * self.sign;
-        let r = s.reliability * wscale;
-        let counting = !self.count.is_empty();
-        let step = if self.sign < 0.0 { -1 } else { 1 };
-        let (ix, iy) = (floor_small(px), floor_small(py));
-        let (fx, fy) = (px - ix as f32, py - iy as f32);
-        let reach = radius as i32 + 1;
-        let res_i = res as i32;
-        for dj in -reach..=reach {
-            let j = iy + dj;
-            if j < 0 || j >= res_i {
+        let dy = (dj as f32 + 0.5 - fy).abs();
+        let rest = radius - dy;
+        if rest < 0.0 {
+            continue;
+        }
+        // Offsets di with |di + 0.5 - fx| <= rest.
+        let lo = -floor_small(-(fx - 0.5 - rest));
+        let hi = floor_small(fx - 0.5 + rest);
+        let i0 = (ix + lo).max(0);
+        let i1 = (ix + hi).min(res_i - 1);
+        if i0 > i1 {
+            continue;
+        }
+        let row = base + j as usize * res;
+        let mut dx = (i0 - ix) as f32 + 0.5 - fx;
+        for i in i0 as usize..=i1 as usize {
+            let d = dx.abs() + dy;
+            dx += 1.0;
+            if d < EXACT_HIT {
+                sink.exact((row + i) as u32, r * sign as f32, s.radiance);
                 continue;
             }
-            let dy = (dj as f32 + 0.5 - fy).abs();
-            let rest = radius - dy;
-            if rest < 0.0 {
-                continue;
-            }
-            // Offsets di with |di + 0.5 - fx| <= rest.
-            let lo = -floor_small(-(fx - 0.5 - rest));
-            let hi = floor_small(fx - 0.5 + rest);
-            let i0 = (ix + lo).max(0);
-            let i1 = (ix + hi).min(res_i - 1);
-            if i0 > i1 {
-                continue;
-            }
-            let row = base + j as usize * res;
-            let mut dx = (i0 - ix) as f32 + 0.5 - fx;
-            for i in i0 as usize..=i1 as usize {
-                let d = dx.abs() + dy;
-                dx += 1.0;
-                let k = row + i;
-                if d < EXACT_HIT {
-                    self.exact.push((k as u32, r * self.sign as f32, s.radiance));
-                    continue;
-                }
-                self.acc[k] += u * f64::from(r / d);
-                if counting {
-                    self.count[k] += step;
-                }
-            }
-            // Mark the row's run of texels touched, a word at a time (a bit
-            // per texel would chain a read-modify-write through one word).
-            // An exact hit's texel is marked too: the resolve overrides it.
-            if !self.touched.is_empty() {
-                mark_run(self.touched, row + i0 as usize, row + i1 as usize);
-            }
+            sink.add(own, j as usize, i, row + i, u * f64::from(r / d));
         }
     }
 }
@@ -258,63 +321,249 @@ impl Composer for FastComposer {
         let res = params.face_res;
         self.prepare(res);
         let mut lap = Lap::start(clock);
-        let n = 6 * res * res;
         let half = res as f32 * 0.5;
-        self.exact.clear();
         self.place_sorted(samples, res);
-        let mut sp = Splat { acc: &mut self.acc, touched: &mut self.touched, exact: &mut self.exact, sign: 1.0, count: &mut [] };
-        for &o in &self.order {
-            let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
-            sp.sample(&samples[idx as usize], &p, res, params, half);
+        // Window of rows: a sample splats its own face's rows within `reach`
+        // of its own, and the samples come in row order.
+        let reach = params.radius as usize + 1;
+        let slots = (2 * reach + 2).next_power_of_two().min(res.next_power_of_two());
+        self.rows.clear();
+        self.rows.resize(slots * res, DVec4::ZERO);
+        self.used.clear();
+        self.used.resize(slots, EMPTY_SPAN);
+        self.exact.clear();
+        self.spill.clear();
+        // Contributions across edges first (they may land on any face, in
+        // any order): collected, then sorted by texel.
+        {
+            let mut sink = WindowSink { rows: &mut [], used: &mut [], mask: 0, res, spill: &mut self.spill, exact: &mut self.exact };
+            for &o in &self.order {
+                let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
+                splat_sample(&mut sink, &samples[idx as usize], &p, res, params, half, 1.0, Parts::Across);
+            }
         }
+        self.spill.sort_by_key(|e| e.0);
+        self.exact.sort_by_key(|e| e.0);
+        let mut resolver = RowResolver { next_spill: 0, next_exact: 0, next_own: 0 };
+        self.exact_own.clear();
+        let mut em = Emitter::new(out, res, self.levels.first_mut(), &self.faces);
+        let mut next = 0; // into order
+        let mask = slots - 1;
+        for f in 0..6 {
+            let mut flushed = 0; // rows of face f resolved so far
+            while next < self.order.len() && (self.order[next] >> 32) as usize / (res * res) == f {
+                let (idx, p) = self.placed[(self.order[next] & 0xffff_ffff) as usize];
+                let home = ((self.order[next] >> 32) as usize / res) % res;
+                // Rows more than `reach` above this sample's are final.
+                while flushed + reach < home {
+                    resolve_row(
+                        &mut self.rows[(flushed & mask) * res..][..res],
+                        &mut self.used[flushed & mask],
+                        &self.spill,
+                        &self.exact,
+                        &self.exact_own,
+                        &mut resolver,
+                        (f, flushed),
+                        &mut em,
+                    );
+                    flushed += 1;
+                }
+                let s = &samples[idx as usize];
+                let mut sink = WindowSink {
+                    rows: &mut self.rows,
+                    used: &mut self.used,
+                    mask,
+                    res,
+                    spill: &mut Vec::new(),
+                    exact: &mut self.exact_own,
+                };
+                splat_sample(&mut sink, s, &p, res, params, half, 1.0, Parts::Own);
+                next += 1;
+            }
+            while flushed < res {
+                resolve_row(
+                    &mut self.rows[(flushed & mask) * res..][..res],
+                    &mut self.used[flushed & mask],
+                    &self.spill,
+                    &self.exact,
+                    &self.exact_own,
+                    &mut resolver,
+                    (f, flushed),
+                    &mut em,
+                );
+                flushed += 1;
+            }
+        }
+        let covered = em.covered;
         let splat_ms = lap.lap_ms();
+        self.finish(out, res, covered, [splat_ms, 0.0], &mut lap);
+        Ok(())
+    }
+}
 
-        // Resolve: the touched texels, then exact hits over them.
+/// A window slot's column span with no column.
+const EMPTY_SPAN: (u32, u32) = (u32::MAX, 0);
+
+/// Where the row resolves are in the sorted spill and exact-hit lists.
+struct RowResolver {
+    /// Next entry of the spill.
+    next_spill: usize,
+    /// Next entry of the exact hits across edges.
+    next_exact: usize,
+    /// Next entry of the exact hits on the samples' own faces.
+    next_own: usize,
+}
+
+/// Where resolved texels go, in one pass: the map, the reached flags, the
+/// covered solid angle and level 1 of the fill pyramid (each coarse texel
+/// keeps its reached child nearest to its centre).
+struct Emitter<'a> {
+    /// The map's texels.
+    texels: &'a mut [Vec3],
+    /// The composition's reached flags.
+    reached: &'a mut [bool],
+    /// Solid angle of the texels emitted so far, steradians.
+    covered: f64,
+    /// Level 1 of the pyramid (`None` when the finest level is the top).
+    l1: Option<&'a mut Level>,
+    /// Texel directions, from small tables (not one per texel of the map,
+    /// which would not stay in cache).
+    faces: &'a FaceTables,
+}
+
+/// Per-resolution tables of texel directions and solid angles that fit in
+/// cache: the direction of texel `(i, j)` of face `f` is
+/// `(a_f + c_i b_f + c_j t_f) / |...|`, the solid angle is the same on all
+/// faces.
+#[derive(Debug, Default)]
+struct FaceTables {
+    /// Face resolution.
+    res: usize,
+    /// `(a, b, t)` per face: [`Face::point`]`(sc, tc) = a + sc b + tc t`.
+    basis: [(Vec3, Vec3, Vec3); 6],
+    /// Texel centre coordinate `c_i` in `[-1, 1]`, per column (and row).
+    coord: Vec<f32>,
+    /// `1 / |point|` per texel `(i, j)` of a face.
+    inv_len: Vec<f32>,
+    /// Solid angle per texel `(i, j)` of a face, steradians.
+    solid_angle: Vec<f32>,
+}
+
+impl FaceTables {
+    fn new(geo: &CubeGeometry) -> FaceTables {
+        let res = geo.res;
+        let basis = Face::ALL.map(|f| {
+            let a = f.point(0.0, 0.0);
+            (a, f.point(1.0, 0.0) - a, f.point(0.0, 1.0) - a)
+        });
+        let coord: Vec<f32> = (0..res).map(|i| crate::cubemap::texel_centre_coords(i, 0, res).0).collect();
+        let mut inv_len = Vec::with_capacity(res * res);
+        for j in 0..res {
+            for i in 0..res {
+                inv_len.push(1.0 / Face::PosZ.point(coord[i], coord[j]).length());
+            }
+        }
+        FaceTables { res, basis, coord, inv_len, solid_angle: geo.solid_angle.clone() }
+    }
+
+    /// Unit direction of texel `(i, j)` of face `f`.
+    #[inline(always)]
+    fn dir(&self, f: usize, j: usize, i: usize) -> Vec3 {
+        let (a, b, t) = self.basis[f];
+        (a + b * self.coord[i] + t * self.coord[j]) * self.inv_len[j * self.res + i]
+    }
+}
+
+impl<'a> Emitter<'a> {
+    /// Resets `out` for a map of `res` and the pyramid's level 1.
+    fn new(out: &'a mut Composition, res: usize, l1: Option<&'a mut Level>, faces: &'a FaceTables) -> Emitter<'a> {
+        let n = 6 * res * res;
+        out.cubemap.res = res;
+        out.cubemap.texels.resize(n, Vec3::ZERO);
         out.reached.clear();
         out.reached.resize(n, false);
-        self.reached_list.clear();
-        self.resolved.clear();
-        for (wi, word) in self.touched.iter_mut().enumerate() {
-            let mut bits = std::mem::take(word);
-            while bits != 0 {
-                let k = wi * 64 + bits.trailing_zeros() as usize;
-                bits &= bits - 1;
-                let a = std::mem::take(&mut self.acc[k]);
-                out.reached[k] = true;
-                self.reached_list.push(k as u32);
-                // w = 0 only for a texel marked with its row but reached by
-                // exact hits alone: the exact pass below sets its value.
-                self.resolved.push(if a.w > 0.0 { (a.truncate() * (1.0 / a.w)).as_vec3() } else { Vec3::ZERO });
+        let mut l1 = l1;
+        if let Some(l) = l1.as_deref_mut() {
+            l.seed.fill(NO_SEED);
+        }
+        Emitter { texels: &mut out.cubemap.texels, reached: &mut out.reached, covered: 0.0, l1, faces }
+    }
+
+    /// Texel `k`, column `i` of row `j` of face `f`, is reached, with value `v`.
+    #[inline(always)]
+    fn emit(&mut self, f: usize, j: usize, i: usize, k: usize, v: Vec3) {
+        self.texels[k] = v;
+        self.reached[k] = true;
+        let res = self.faces.res;
+        self.covered += f64::from(self.faces.solid_angle[j * res + i]);
+        if let Some(l1) = self.l1.as_deref_mut() {
+            // The first reached child (in texel order) seeds its parent:
+            // any child lies within the parent texel, and the seed keeps
+            // the child's own direction for the nearest-seed tests.
+            let cr = l1.res;
+            let c = (f * cr + j / 2) * cr + i / 2;
+            if l1.seed[c].w != 0.0 {
+                l1.seed[c] = self.faces.dir(f, j, i).extend(0.0);
+                l1.value[c] = v.extend(0.0);
             }
         }
-        if !self.exact.is_empty() {
-            self.exact.sort_unstable_by_key(|e| e.0);
-            let mut i = 0;
-            while i < self.exact.len() {
-                let k = self.exact[i].0;
-                let (mut sw, mut su) = (0.0f64, DVec3::ZERO);
-                while i < self.exact.len() && self.exact[i].0 == k {
-                    sw += f64::from(self.exact[i].1);
-                    su += self.exact[i].2.as_dvec3() * f64::from(self.exact[i].1);
-                    i += 1;
-                }
-                let v = (su / sw).as_vec3();
-                if out.reached[k as usize] {
-                    // Replace the IDW value of this texel (reached_list is in
-                    // texel order: the bitset is walked in order).
-                    if let Ok(pos) = self.reached_list.binary_search(&k) {
-                        self.resolved[pos] = v;
-                    }
-                } else {
-                    out.reached[k as usize] = true;
-                    self.reached_list.push(k);
-                    self.resolved.push(v);
-                }
+    }
+}
+
+/// Resolves one row (first texel `k0`) from its window slot `row` (columns
+/// `span` given weight), after adding the row's contributions from across
+/// edges: each texel with weight takes `sum w u / sum w`, each exact hit
+/// the reliability-weighted mean of its hits. Clears the slot.
+#[allow(clippy::too_many_arguments)]
+fn resolve_row(
+    row: &mut [DVec4],
+    span: &mut (u32, u32),
+    spill: &[(u32, DVec4)],
+    exact: &[(u32, f32, Vec3)],
+    own: &[(u32, f32, Vec3)],
+    rr: &mut RowResolver,
+    (f, j): (usize, usize),
+    em: &mut Emitter<'_>,
+) {
+    let k0 = (f * row.len() + j) * row.len();
+    let end = k0 + row.len();
+    let mut span = std::mem::replace(span, EMPTY_SPAN);
+    while rr.next_spill < spill.len() && (spill[rr.next_spill].0 as usize) < end {
+        let (k, c) = spill[rr.next_spill];
+        let i = k - k0 as u32;
+        row[i as usize] += c;
+        span = (span.0.min(i), span.1.max(i + 1));
+        rr.next_spill += 1;
+    }
+    let in_row = |list: &[(u32, f32, Vec3)], at: usize| at < list.len() && (list[at].0 as usize) < end;
+    if !in_row(exact, rr.next_exact) && !in_row(own, rr.next_own) {
+        // The common case: IDW sums only.
+        for i in span.0..span.1.max(span.0) {
+            let a = std::mem::take(&mut row[i as usize]);
+            if a.w > 0.0 {
+                em.emit(f, j, i as usize, k0 + i as usize, (a.truncate() * (1.0 / a.w)).as_vec3());
             }
         }
-        let resolve_ms = lap.lap_ms();
-        self.finish(out, res, [splat_ms, resolve_ms], &mut lap);
-        Ok(())
+        return;
+    }
+    for (i, a) in row.iter_mut().enumerate() {
+        let k = k0 + i;
+        let a = std::mem::take(a);
+        let (mut sw, mut su, mut hits) = (0.0f64, DVec3::ZERO, false);
+        for (list, at) in [(exact, &mut rr.next_exact), (own, &mut rr.next_own)] {
+            while *at < list.len() && list[*at].0 as usize == k {
+                let (_, r, v) = list[*at];
+                sw += f64::from(r);
+                su += v.as_dvec3() * f64::from(r);
+                hits = true;
+                *at += 1;
+            }
+        }
+        if hits {
+            em.emit(f, j, i, k, (su / sw).as_vec3());
+        } else if a.w > 0.0 {
+            em.emit(f, j, i, k, (a.truncate() * (1.0 / a.w)).as_vec3());
+        }
     }
 }
 
@@ -337,20 +586,45 @@ impl FastComposer {
         self.order.sort_unstable();
     }
 
-    /// From the resolved texels (`reached_list`, `resolved`): fills the rest,
-    /// writes the map, its coverage and the stage times.
-    fn finish(&mut self, out: &mut Composition, res: usize, [splat_ms, resolve_ms]: [f64; 2], lap: &mut Lap<'_>) {
-        out.cubemap.res = res;
-        out.cubemap.texels.resize(6 * res * res, Vec3::ZERO);
-        self.fill(&mut out.cubemap.texels, res);
-        for (&k, &v) in self.reached_list.iter().zip(&self.resolved) {
-            out.cubemap.texels[k as usize] = v;
-        }
+    /// After the reached texels were emitted (covering `covered`
+    /// steradians): fills the rest, writes the coverage and the stage times.
+    fn finish(&mut self, out: &mut Composition, res: usize, covered: f64, [splat_ms, resolve_ms]: [f64; 2], lap: &mut Lap<'_>) {
+        self.fill(&mut out.cubemap.texels, &out.reached, res);
         let fill_ms = lap.lap_ms();
-        let covered: f64 = self.reached_list.iter().map(|&k| f64::from(self.texel_solid_angle[k as usize])).sum();
         out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
         out.times = StageTimes { splat_ms, resolve_ms, fill_ms, ..StageTimes::default() };
     }
+}
+
+/// The candidate seed `(s, v)` replaces `(seed, value)` when it is nearer to
+/// `d` (`d.w = 1`, so [`NO_SEED`] scores −4, below any seed): selects, not
+/// branches, as which candidate wins is unpredictable. Ties keep the first.
+#[inline(always)]
+fn consider(d: Vec4, best: &mut f32, seed: &mut Vec4, value: &mut Vec4, s: Vec4, v: Vec4) {
+    let score = d.dot(s);
+    let m = Vec4::splat(score).cmpgt(Vec4::splat(*best));
+    *best = best.max(score);
+    *seed = Vec4::select(m, s, *seed);
+    *value = Vec4::select(m, v, *value);
+}
+
+/// Of the seeds of coarse texels `c`, the one nearest to `d` (ties: the
+/// first): four independent dot products and a tree of selects, rather
+/// than a chain of [`consider`]s.
+#[inline(always)]
+fn nearest_of_4(d: Vec4, c: [usize; 4], coarse: &Level) -> (f32, Vec4, Vec4) {
+    let seed = c.map(|k| coarse.seed[k]);
+    let value = c.map(|k| coarse.value[k]);
+    let score = seed.map(|s| d.dot(s));
+    let pick = |a: (f32, Vec4, Vec4), b: (f32, Vec4, Vec4)| {
+        let m = Vec4::splat(b.0).cmpgt(Vec4::splat(a.0));
+        (a.0.max(b.0), Vec4::select(m, b.1, a.1), Vec4::select(m, b.2, a.2))
+    };
+    let lo = pick((score[0], seed[0], value[0]), (score[1], seed[1], value[1]));
+    let hi = pick((score[2], seed[2], value[2]), (score[3], seed[3], value[3]));
+    let best = pick(lo, hi);
+    // An all-empty neighbourhood stays empty.
+    (best.0.max(NO_SEED_SCORE), best.1, best.2)
 }
 
 /// Each coarse texel takes, of its children's seeds, the one nearest to its
@@ -359,21 +633,19 @@ fn pull(fine: &Level, coarse: &mut Level) {
     let (cr, fr) = (coarse.res, fine.res);
     for f in 0..6 {
         for j in 0..cr {
+            let rows = [2 * j, (2 * j + 1).min(fr - 1)];
+            let crow = (f * cr + j) * cr;
             for i in 0..cr {
-                let c = (f * cr + j) * cr + i;
+                let c = crow + i;
                 let d = coarse.dirs[c];
-                let (mut best, mut seed, mut value) = (f32::NEG_INFINITY, Vec3::ZERO, Vec3::ZERO);
-                for fj in 2 * j..(2 * j + 2).min(fr) {
+                let (mut best, mut seed, mut value) = (NO_SEED_SCORE, NO_SEED, Vec4::ZERO);
+                for (n, &fj) in rows.iter().enumerate() {
+                    if n == 1 && fj == rows[0] {
+                        break;
+                    }
+                    let frow = (f * fr + fj) * fr;
                     for fi in 2 * i..(2 * i + 2).min(fr) {
-                        let k = (f * fr + fj) * fr + fi;
-                        // Selects, not branches: which child is seeded and
-                        // which is nearest are unpredictable.
-                        let sd = fine.seed[k];
-                        let score = if sd == Vec3::ZERO { f32::NEG_INFINITY } else { d.dot(sd) };
-                        let b = score > best;
-                        best = if b { score } else { best };
-                        seed = if b { sd } else { seed };
-                        value = if b { fine.value[k] } else { value };
+                        consider(d, &mut best, &mut seed, &mut value, fine.seed[frow + fi], fine.value[frow + fi]);
                     }
                 }
                 coarse.seed[c] = seed;
@@ -383,37 +655,13 @@ fn pull(fine: &Level, coarse: &mut Level) {
     }
 }
 
-/// The seed for fine texel `(f, i, j)` (direction `d`) among the seeds of its
-/// parent and the parent's three neighbours on the side of the texel
-/// (clamped to the face): the one nearest to `d`.
-#[inline]
-fn best_of_parents(coarse: &Level, f: usize, i: usize, j: usize, d: Vec3) -> (Vec3, Vec3) {
-    let cr = coarse.res;
-    let (pi, pj) = ((i / 2).min(cr - 1), (j / 2).min(cr - 1));
-    let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
-    let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
-    let base = f * cr * cr;
-    let mut best = f32::NEG_INFINITY;
-    let mut out = (Vec3::ZERO, Vec3::ZERO);
-    for k in [base + pj * cr + pi, base + pj * cr + qi, base + qj * cr + pi, base + qj * cr + qi] {
-        let sd = coarse.seed[k];
-        let score = if sd == Vec3::ZERO { f32::NEG_INFINITY } else { d.dot(sd) };
-        let b = score > best;
-        best = if b { score } else { best };
-        out = if b { (coarse.value[k], sd) } else { out };
-    }
-    out
-}
-
 /// For a texel on a face edge: the better of `(value, seed)` and the seeds of
 /// the coarse texels just across each edge it touches (on the adjacent faces),
 /// so that seeds cross seams at every level.
-fn across_seams(coarse: &Level, f: usize, i: usize, j: usize, fr: usize, d: Vec3, mut cur: (Vec3, Vec3)) -> (Vec3, Vec3) {
+#[allow(clippy::too_many_arguments)]
+fn across_seams(coarse: &Level, f: usize, i: usize, j: usize, fr: usize, d: Vec4, best: &mut f32, seed: &mut Vec4, value: &mut Vec4) {
     let last = fr - 1;
-    if i != 0 && j != 0 && i != last && j != last {
-        return cur;
-    }
-    let Some(face) = Face::from_index(f) else { return cur };
+    let Some(face) = Face::from_index(f) else { return };
     let step = 2.0 / coarse.res as f32;
     let (sc, tc) = crate::cubemap::texel_centre_coords(i, j, fr);
     let mut offsets = [(0.0f32, 0.0f32); 2];
@@ -431,96 +679,100 @@ fn across_seams(coarse: &Level, f: usize, i: usize, j: usize, fr: usize, d: Vec3
         if let Some((f2, s2, t2)) = crate::cubemap::try_dir_to_face(beyond) {
             let (ci, cj) = crate::cubemap::face_texel(s2, t2, coarse.res);
             let k = (f2 as usize * coarse.res + cj) * coarse.res + ci;
-            let sd = coarse.seed[k];
-            if sd != Vec3::ZERO && (cur.1 == Vec3::ZERO || d.dot(sd) > d.dot(cur.1)) {
-                cur = (coarse.value[k], sd);
-            }
+            consider(d, best, seed, value, coarse.seed[k], coarse.value[k]);
         }
     }
-    cur
 }
 
 /// Every texel of `fine` without a seed takes the nearest of the seeds of its
-/// parent and the parent's three neighbours on its side (and, on a face edge,
-/// of the coarse texels across the edge).
+/// parent and the parent's three neighbours on its side (clamped to the
+/// face) and, on a face edge, of the coarse texels across the edge.
 fn push(fine: &mut Level, coarse: &Level) {
-    let fr = fine.res;
+    let (fr, cr) = (fine.res, coarse.res);
     for f in 0..6 {
         for j in 0..fr {
+            let pj = (j / 2).min(cr - 1);
+            let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
+            let (prow, qrow) = ((f * cr + pj) * cr, (f * cr + qj) * cr);
+            let edge_row = j == 0 || j == fr - 1;
+            let row = (f * fr + j) * fr;
             for i in 0..fr {
-                let k = (f * fr + j) * fr + i;
-                if fine.seed[k] == Vec3::ZERO {
-                    let d = fine.dirs[k];
-                    let (v, sd) = across_seams(coarse, f, i, j, fr, d, best_of_parents(coarse, f, i, j, d));
-                    fine.value[k] = v;
-                    fine.seed[k] = sd;
+                let k = row + i;
+                if fine.seed[k].w == 0.0 {
+                    continue;
                 }
+                let d = fine.dirs[k];
+                let pi = (i / 2).min(cr - 1);
+                let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
+                let (mut best, mut seed, mut value) = nearest_of_4(d, [prow + pi, prow + qi, qrow + pi, qrow + qi], coarse);
+                if edge_row || i == 0 || i == fr - 1 {
+                    across_seams(coarse, f, i, j, fr, d, &mut best, &mut seed, &mut value);
+                }
+                fine.seed[k] = seed;
+                fine.value[k] = value;
             }
         }
     }
 }
 
 impl FastComposer {
-    /// Writes every texel from a pyramid of nearest seeds built on the
-    /// reached texels; the caller then writes the reached texels over it.
-    fn fill(&mut self, texels: &mut [Vec3], res: usize) {
+    /// Writes every texel not `reached` from a pyramid of nearest seeds
+    /// whose level 1 the emitter built from the reached texels.
+    fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize) {
         let Some(geo) = self.geometry.as_ref() else { return };
         if self.levels.is_empty() {
             // The finest level is the top: nearest fill directly.
-            let mut seed = vec![Vec3::ZERO; texels.len()];
-            for (&k, &v) in self.reached_list.iter().zip(&self.resolved) {
-                texels[k as usize] = v;
-                seed[k as usize] = geo.dirs[k as usize];
+            let n = texels.len();
+            let mut top =
+                Level { res, dirs: geo.dirs.iter().map(|d| d.extend(1.0)).collect(), value: vec![Vec4::ZERO; n], seed: vec![NO_SEED; n] };
+            for k in (0..n).filter(|&k| reached[k]) {
+                top.value[k] = texels[k].extend(0.0);
+                top.seed[k] = geo.dirs[k].extend(0.0);
             }
-            nearest_fill(texels, &mut seed, &geo.dirs);
+            nearest_fill(&mut top);
+            for (t, v) in texels.iter_mut().zip(&top.value) {
+                *t = v.truncate();
+            }
             return;
         }
         let mut levels = std::mem::take(&mut self.levels);
-        // Level 1 by scattering the reached texels: each coarse texel keeps the
-        // child nearest to its centre.
-        {
-            let l1 = &mut levels[0];
-            l1.seed.fill(Vec3::ZERO);
-            for (&k, &v) in self.reached_list.iter().zip(&self.resolved) {
-                let c = self.parent[k as usize] as usize;
-                let d = geo.dirs[k as usize];
-                let cur = l1.seed[c];
-                // Without a branch (which child wins is unpredictable): an
-                // empty seed is zero, so any unit direction scores higher.
-                let better = l1.dirs[c].dot(d) > l1.dirs[c].dot(cur) || cur == Vec3::ZERO;
-                l1.seed[c] = if better { d } else { cur };
-                l1.value[c] = if better { v } else { l1.value[c] };
-            }
-        }
         for l in 1..levels.len() {
             let (lo, hi) = levels.split_at_mut(l);
             pull(&lo[l - 1], &mut hi[0]);
         }
         if let Some(top) = levels.last_mut() {
-            nearest_fill(&mut top.value, &mut top.seed, &top.dirs);
+            nearest_fill(top);
         }
         for l in (0..levels.len().saturating_sub(1)).rev() {
             let (lo, hi) = levels.split_at_mut(l + 1);
             push(&mut lo[l], &hi[0]);
         }
-        // The finest level: every texel takes its parent's seed value (a
-        // streaming copy without a branch: the parent's seed is within one
-        // parent texel of the nearest, and a search here would cost more than
-        // the whole splat). The caller then writes the reached texels over it.
+        // The finest level: every texel not reached takes its parent's seed
+        // value (the parent's seed is within one parent texel of the
+        // nearest, and a search here would cost more than the whole splat).
         let l1 = &levels[0];
         let cr = l1.res;
         for f in 0..6 {
             for j in 0..res {
                 let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
-                let row = &mut texels[(f * res + j) * res..][..res];
+                let base = (f * res + j) * res;
+                let row = &mut texels[base..][..res];
+                let rrow = &reached[base..][..res];
                 if res == 2 * cr {
-                    for (pair, &p) in row.chunks_exact_mut(2).zip(prow) {
-                        pair[0] = p;
-                        pair[1] = p;
+                    for ((pair, rpair), p) in row.chunks_exact_mut(2).zip(rrow.chunks_exact(2)).zip(prow) {
+                        let p = p.truncate();
+                        if !rpair[0] {
+                            pair[0] = p;
+                        }
+                        if !rpair[1] {
+                            pair[1] = p;
+                        }
                     }
                 } else {
-                    for (i, t) in row.iter_mut().enumerate() {
-                        *t = prow[(i / 2).min(cr - 1)];
+                    for (i, (t, &r)) in row.iter_mut().zip(rrow).enumerate() {
+                        if !r {
+                            *t = prow[(i / 2).min(cr - 1)].truncate();
+                        }
                     }
                 }
             }
@@ -531,27 +783,22 @@ impl FastComposer {
 
 /// Texels without a seed take the value and seed of the seeded texel whose
 /// seed is nearest to them (over all faces: seam-aware).
-fn nearest_fill(values: &mut [Vec3], seed: &mut [Vec3], dirs: &[Vec3]) {
-    let have: Vec<usize> = (0..values.len()).filter(|&k| seed[k] != Vec3::ZERO).collect();
+fn nearest_fill(level: &mut Level) {
+    let have: Vec<usize> = (0..level.seed.len()).filter(|&k| level.seed[k].w == 0.0).collect();
     if have.is_empty() {
         return;
     }
-    for k in 0..values.len() {
-        if seed[k] != Vec3::ZERO {
+    for k in 0..level.seed.len() {
+        if level.seed[k].w == 0.0 {
             continue;
         }
-        let d = dirs[k];
-        let mut best = f32::NEG_INFINITY;
-        let mut src = have[0];
+        let d = level.dirs[k];
+        let (mut best, mut seed, mut value) = (NO_SEED_SCORE, NO_SEED, Vec4::ZERO);
         for &h in &have {
-            let c = d.dot(seed[h]);
-            if c > best {
-                best = c;
-                src = h;
-            }
+            consider(d, &mut best, &mut seed, &mut value, level.seed[h], level.value[h]);
         }
-        values[k] = values[src];
-        seed[k] = seed[src];
+        level.value[k] = value;
+        level.seed[k] = seed;
     }
 }
 
@@ -698,12 +945,9 @@ impl IncrementalComposer {
         let splat_ms = lap.lap_ms();
 
         // Resolve every texel: exact hits win, else the IDW mean.
-        let n = 6 * res * res;
-        out.reached.clear();
-        out.reached.resize(n, false);
-        self.inner.reached_list.clear();
-        self.inner.resolved.clear();
-        for k in 0..n {
+        let inner = &mut self.inner;
+        let mut em = Emitter::new(out, res, inner.levels.first_mut(), &inner.faces);
+        for (k, (f, j, i)) in (0..6).flat_map(|f| (0..res).flat_map(move |j| (0..res).map(move |i| (f, j, i)))).enumerate() {
             // Sums whose contributions are all gone are reset exactly.
             if self.exact_count[k] <= 0 {
                 self.exact_acc[k] = DVec4::ZERO;
@@ -713,13 +957,12 @@ impl IncrementalComposer {
             }
             let e = if self.exact_count[k] > 0 { self.exact_acc[k] } else { self.acc[k] };
             if self.exact_count[k] > 0 || self.count[k] > 0 {
-                self.inner.reached_list.push(k as u32);
-                self.inner.resolved.push(if e.w > 0.0 { (e.truncate() / e.w).as_vec3().max(Vec3::ZERO) } else { Vec3::ZERO });
-                out.reached[k] = true;
+                em.emit(f, j, i, k, if e.w > 0.0 { (e.truncate() / e.w).as_vec3().max(Vec3::ZERO) } else { Vec3::ZERO });
             }
         }
+        let covered = em.covered;
         let resolve_ms = lap.lap_ms();
-        self.inner.finish(out, res, [splat_ms, resolve_ms], &mut lap);
+        self.inner.finish(out, res, covered, [splat_ms, resolve_ms], &mut lap);
         Ok(())
     }
 
@@ -729,10 +972,11 @@ impl IncrementalComposer {
         let half = res as f32 * 0.5;
         self.inner.place_sorted(samples, res);
         self.exact.clear();
-        let mut sp = Splat { acc: &mut self.acc, touched: &mut [], exact: &mut self.exact, sign, count: &mut self.count };
+        let mut sink =
+            AccSink { acc: &mut self.acc, count: &mut self.count, step: if sign < 0.0 { -1 } else { 1 }, exact: &mut self.exact };
         for &o in &self.inner.order {
             let (idx, p) = self.inner.placed[(o & 0xffff_ffff) as usize];
-            sp.sample(&samples[idx as usize], &p, res, params, half);
+            splat_sample(&mut sink, &samples[idx as usize], &p, res, params, half, sign, Parts::All);
         }
         for &(k, r, v) in &self.exact {
             let k = k as usize;
