@@ -23,9 +23,8 @@
 //!   linear in the texels, with a pyramid of nearest seeds. A *seed* is a
 //!   reached texel: its value and its direction. Pull: each level (faces of
 //!   `ceil(R / 2)`, down to 8 texels or fewer) keeps, per texel, the seed of
-//!   its children nearest to its centre; level 1 takes the first reached
-//!   child as the texels are resolved (any child lies within the parent,
-//!   and the seed keeps the child's own direction). At the top level a texel
+//!   its children nearest to its centre (level 1 is seeded as the texels
+//!   are resolved). At the top level a texel
 //!   with no seed takes the nearest seed over all faces (brute force over at
 //!   most 384 texels). Push: going back down, each texel without a seed takes
 //!   the nearest of the seeds of its parent and the parent's three neighbours
@@ -497,15 +496,14 @@ impl<'a> Emitter<'a> {
         let res = self.faces.res;
         self.covered += f64::from(self.faces.solid_angle[j * res + i]);
         if let Some(l1) = self.l1.as_deref_mut() {
-            // The first reached child (in texel order) seeds its parent:
-            // any child lies within the parent texel, and the seed keeps
-            // the child's own direction for the nearest-seed tests.
+            // The reached child nearest to its parent's centre seeds the
+            // parent (measured: lower log error than the first reached
+            // child, docs/results.md).
             let cr = l1.res;
             let c = (f * cr + j / 2) * cr + i / 2;
-            if l1.seed[c].w != 0.0 {
-                l1.seed[c] = self.faces.dir(f, j, i).extend(0.0);
-                l1.value[c] = v.extend(0.0);
-            }
+            let centre = l1.dirs[c];
+            let mut best = centre.dot(l1.seed[c]);
+            consider(centre, &mut best, &mut l1.seed[c], &mut l1.value[c], self.faces.dir(f, j, i).extend(0.0), v.extend(0.0));
         }
     }
 }
