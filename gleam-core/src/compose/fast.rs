@@ -31,8 +31,10 @@
 //!   on its side, and, on a face edge, of the coarse texels just across the
 //!   edge (seeds cross seams at every level);
 //!   the finest level copies its parent's seed (a search there would cost
-//!   more than the splat). Seeds and directions are `Vec4`, chosen with SIMD
-//!   dot products and selects: which candidate wins is unpredictable. Measured against the brute-force search (test
+//!   more than the splat). Seeds and directions are `Vec4` and the nearest
+//!   candidate is chosen with selects, not branches (which one wins is
+//!   unpredictable); the dot products are summed in `Vec3::dot`'s order,
+//!   as the choice must not depend on it (see [`dot4`]). Measured against the brute-force search (test
 //!   `fast_fill_finds_the_nearest_sample`): most empty texels get the same
 //!   sample and the rest one within a few texel angles as near. A nearest fill
 //!   (rather than a mean of the block) keeps a bright sample from leaking into
@@ -53,7 +55,7 @@ use std::collections::BTreeMap;
 const TOP_RES: usize = 8;
 
 /// One pyramid level. Directions and values are `Vec4` so that the nearest
-/// seed is chosen with SIMD dot products and selects.
+/// seed is chosen with SIMD selects.
 #[derive(Debug, Default, Clone)]
 struct Level {
     /// Face resolution.
@@ -114,8 +116,6 @@ pub struct FastComposer {
     /// one are deliberately incoherent in space). Plain integers sort several
     /// times faster than the placed records.
     order: Vec<u64>,
-    /// Texel directions and solid angles of the resolution in use.
-    faces: FaceTables,
 }
 
 impl FastComposer {
@@ -123,9 +123,7 @@ impl FastComposer {
         if self.geometry.as_ref().is_some_and(|g| g.res == res) {
             return;
         }
-        let geo = CubeGeometry::new(res);
-        self.faces = FaceTables::new(&geo);
-        self.geometry = Some(geo);
+        self.geometry = Some(CubeGeometry::new(res));
         self.levels.clear();
         let mut r = res;
         while r > TOP_RES {
@@ -345,7 +343,8 @@ impl Composer for FastComposer {
         self.exact.sort_by_key(|e| e.0);
         let mut resolver = RowResolver { next_spill: 0, next_exact: 0, next_own: 0 };
         self.exact_own.clear();
-        let mut em = Emitter::new(out, res, self.levels.first_mut(), &self.faces);
+        let Some(geo) = self.geometry.as_ref() else { return Err(ComposeError::FaceRes(res)) };
+        let mut em = Emitter::new(out, res, self.levels.first_mut(), geo);
         let mut next = 0; // into order
         let mask = slots - 1;
         for f in 0..6 {
@@ -425,57 +424,17 @@ struct Emitter<'a> {
     covered: f64,
     /// Level 1 of the pyramid (`None` when the finest level is the top).
     l1: Option<&'a mut Level>,
-    /// Texel directions, from small tables (not one per texel of the map,
-    /// which would not stay in cache).
-    faces: &'a FaceTables,
-}
-
-/// Per-resolution tables of texel directions and solid angles that fit in
-/// cache: the direction of texel `(i, j)` of face `f` is
-/// `(a_f + c_i b_f + c_j t_f) / |...|`, the solid angle is the same on all
-/// faces.
-#[derive(Debug, Default)]
-struct FaceTables {
     /// Face resolution.
     res: usize,
-    /// `(a, b, t)` per face: [`Face::point`]`(sc, tc) = a + sc b + tc t`.
-    basis: [(Vec3, Vec3, Vec3); 6],
-    /// Texel centre coordinate `c_i` in `[-1, 1]`, per column (and row).
-    coord: Vec<f32>,
-    /// `1 / |point|` per texel `(i, j)` of a face.
-    inv_len: Vec<f32>,
-    /// Solid angle per texel `(i, j)` of a face, steradians.
-    solid_angle: Vec<f32>,
-}
-
-impl FaceTables {
-    fn new(geo: &CubeGeometry) -> FaceTables {
-        let res = geo.res;
-        let basis = Face::ALL.map(|f| {
-            let a = f.point(0.0, 0.0);
-            (a, f.point(1.0, 0.0) - a, f.point(0.0, 1.0) - a)
-        });
-        let coord: Vec<f32> = (0..res).map(|i| crate::cubemap::texel_centre_coords(i, 0, res).0).collect();
-        let mut inv_len = Vec::with_capacity(res * res);
-        for j in 0..res {
-            for i in 0..res {
-                inv_len.push(1.0 / Face::PosZ.point(coord[i], coord[j]).length());
-            }
-        }
-        FaceTables { res, basis, coord, inv_len, solid_angle: geo.solid_angle.clone() }
-    }
-
-    /// Unit direction of texel `(i, j)` of face `f`.
-    #[inline(always)]
-    fn dir(&self, f: usize, j: usize, i: usize) -> Vec3 {
-        let (a, b, t) = self.basis[f];
-        (a + b * self.coord[i] + t * self.coord[j]) * self.inv_len[j * self.res + i]
-    }
+    /// Each finest texel's direction.
+    dirs: &'a [Vec3],
+    /// Solid angle of texel `(i, j)` of any face.
+    solid_angle: &'a [f32],
 }
 
 impl<'a> Emitter<'a> {
     /// Resets `out` for a map of `res` and the pyramid's level 1.
-    fn new(out: &'a mut Composition, res: usize, l1: Option<&'a mut Level>, faces: &'a FaceTables) -> Emitter<'a> {
+    fn new(out: &'a mut Composition, res: usize, l1: Option<&'a mut Level>, geo: &'a CubeGeometry) -> Emitter<'a> {
         let n = 6 * res * res;
         out.cubemap.res = res;
         out.cubemap.texels.resize(n, Vec3::ZERO);
@@ -485,7 +444,15 @@ impl<'a> Emitter<'a> {
         if let Some(l) = l1.as_deref_mut() {
             l.seed.fill(NO_SEED);
         }
-        Emitter { texels: &mut out.cubemap.texels, reached: &mut out.reached, covered: 0.0, l1, faces }
+        Emitter {
+            texels: &mut out.cubemap.texels,
+            reached: &mut out.reached,
+            covered: 0.0,
+            l1,
+            res,
+            dirs: &geo.dirs,
+            solid_angle: &geo.solid_angle,
+        }
     }
 
     /// Texel `k`, column `i` of row `j` of face `f`, is reached, with value `v`.
@@ -493,8 +460,7 @@ impl<'a> Emitter<'a> {
     fn emit(&mut self, f: usize, j: usize, i: usize, k: usize, v: Vec3) {
         self.texels[k] = v;
         self.reached[k] = true;
-        let res = self.faces.res;
-        self.covered += f64::from(self.faces.solid_angle[j * res + i]);
+        self.covered += f64::from(self.solid_angle[j * self.res + i]);
         if let Some(l1) = self.l1.as_deref_mut() {
             // The reached child nearest to its parent's centre seeds the
             // parent (measured: lower log error than the first reached
@@ -502,8 +468,8 @@ impl<'a> Emitter<'a> {
             let cr = l1.res;
             let c = (f * cr + j / 2) * cr + i / 2;
             let centre = l1.dirs[c];
-            let mut best = centre.dot(l1.seed[c]);
-            consider(centre, &mut best, &mut l1.seed[c], &mut l1.value[c], self.faces.dir(f, j, i).extend(0.0), v.extend(0.0));
+            let mut best = dot4(centre, l1.seed[c]);
+            consider(centre, &mut best, &mut l1.seed[c], &mut l1.value[c], self.dirs[k].extend(0.0), v.extend(0.0));
         }
     }
 }
@@ -599,11 +565,21 @@ impl FastComposer {
 /// branches, as which candidate wins is unpredictable. Ties keep the first.
 #[inline(always)]
 fn consider(d: Vec4, best: &mut f32, seed: &mut Vec4, value: &mut Vec4, s: Vec4, v: Vec4) {
-    let score = d.dot(s);
+    let score = dot4(d, s);
     let m = Vec4::splat(score).cmpgt(Vec4::splat(*best));
     *best = best.max(score);
     *seed = Vec4::select(m, s, *seed);
     *value = Vec4::select(m, v, *value);
+}
+
+/// `d · s`, summed in the order of `Vec3::dot` (then `w`), not as a SIMD
+/// horizontal sum: the fill's choices must not depend on the summation order.
+/// Measured: with one centre-first view most of the sphere is filled across
+/// near-ties, and the SIMD order moved the mean SH error of that case from
+/// 1.32 to 1.68 (`gleam-sim compare-models --views 1`).
+#[inline(always)]
+fn dot4(d: Vec4, s: Vec4) -> f32 {
+    d.x * s.x + d.y * s.y + d.z * s.z + d.w * s.w
 }
 
 /// Of the seeds of coarse texels `c`, the one nearest to `d` (ties: the
@@ -613,7 +589,7 @@ fn consider(d: Vec4, best: &mut f32, seed: &mut Vec4, value: &mut Vec4, s: Vec4,
 fn nearest_of_4(d: Vec4, c: [usize; 4], coarse: &Level) -> (f32, Vec4, Vec4) {
     let seed = c.map(|k| coarse.seed[k]);
     let value = c.map(|k| coarse.value[k]);
-    let score = seed.map(|s| d.dot(s));
+    let score = seed.map(|s| dot4(d, s));
     let pick = |a: (f32, Vec4, Vec4), b: (f32, Vec4, Vec4)| {
         let m = Vec4::splat(b.0).cmpgt(Vec4::splat(a.0));
         (a.0.max(b.0), Vec4::select(m, b.1, a.1), Vec4::select(m, b.2, a.2))
@@ -944,7 +920,8 @@ impl IncrementalComposer {
 
         // Resolve every texel: exact hits win, else the IDW mean.
         let inner = &mut self.inner;
-        let mut em = Emitter::new(out, res, inner.levels.first_mut(), &inner.faces);
+        let Some(geo) = inner.geometry.as_ref() else { return Err(ComposeError::FaceRes(res)) };
+        let mut em = Emitter::new(out, res, inner.levels.first_mut(), geo);
         for (k, (f, j, i)) in (0..6).flat_map(|f| (0..res).flat_map(move |j| (0..res).map(move |i| (f, j, i)))).enumerate() {
             // Sums whose contributions are all gone are reset exactly.
             if self.exact_count[k] <= 0 {
