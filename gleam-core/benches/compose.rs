@@ -10,7 +10,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::clock::NoClock;
 use gleam_core::compose::reference::{NearestFill, ReferenceComposer};
-use gleam_core::compose::{Composer, ComposerKind, Composition};
+use gleam_core::compose::{ComposeParams, Composer, ComposerKind, Composition, FillMode};
 use gleam_core::glam::{DVec3, Vec3};
 use gleam_core::policy::{Policy, PRESETS};
 use gleam_core::sampling::{sample_view, Sample};
@@ -64,6 +64,27 @@ fn bench(c: &mut Criterion) {
         }
     }
     group.finish();
+
+    // The fast composer's two fills, same samples, same run: the pyramid
+    // (the default) and the local search of the nearest reached texels.
+    let mut local = c.benchmark_group("fast-fill");
+    local.sample_size(20);
+    for name in ["SV", "MV5"] {
+        let policy = Policy::preset(name).expect("preset");
+        let samples = samples_for(&policy, &env);
+        for fill in [FillMode::Pyramid, FillMode::Local] {
+            let params = ComposeParams { fill, ..policy.compose_params() };
+            let mut composer = ComposerKind::Fast.build();
+            let mut out = Composition::empty();
+            local.bench_function(format!("{name}/{fill:?}"), |b| {
+                b.iter(|| {
+                    composer.compose_into(black_box(&samples), &params, &mut NoClock, &mut out).expect("compose");
+                    black_box(&out);
+                })
+            });
+        }
+    }
+    local.finish();
 
     // What the numerics suite's fix of the reference fill costs: the fill
     // that averages equally near samples against the old first-nearest rule,

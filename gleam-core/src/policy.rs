@@ -10,7 +10,7 @@
 //! | MV4 | 500  | 300  | 128 |
 //! | MV5 | 2000 | 200  | 64  |
 
-use crate::compose::{ComposeParams, MAX_FACE_RES};
+use crate::compose::{ComposeParams, FillMode, MAX_FACE_RES};
 use crate::reliability::Reliability;
 use crate::sampling::{SampleOrder, SamplingOptions, SourceId};
 use crate::store::StoreConfig;
@@ -38,6 +38,9 @@ pub struct Policy {
     pub capacity: usize,
     /// How often a peer recomposes, milliseconds.
     pub update_interval_ms: u64,
+    /// How the fast composer fills the texels no sample reached.
+    #[serde(default)]
+    pub fill: FillMode,
 }
 
 /// Why a policy was rejected.
@@ -81,6 +84,7 @@ impl Policy {
             order: SampleOrder::default(),
             capacity: 1 << 20,
             update_interval_ms: 33,
+            fill: FillMode::default(),
         }
     }
 
@@ -126,7 +130,7 @@ impl Policy {
     /// The composition parameters.
     #[must_use]
     pub fn compose_params(&self) -> ComposeParams {
-        ComposeParams { face_res: self.face_res, radius: self.radius, sharpness: self.sharpness }
+        ComposeParams { face_res: self.face_res, radius: self.radius, sharpness: self.sharpness, fill: self.fill }
     }
 
     /// The store limits.

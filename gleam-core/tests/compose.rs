@@ -7,7 +7,7 @@ use common::sample;
 use gleam_core::clock::NoClock;
 use gleam_core::compose::fast::FastComposer;
 use gleam_core::compose::reference::ReferenceComposer;
-use gleam_core::compose::{ComposeError, ComposeParams, Composer};
+use gleam_core::compose::{ComposeError, ComposeParams, Composer, FillMode};
 use gleam_core::cubemap::{texel_centre_coords, CubeGeometry, Face};
 use gleam_core::geom::{angle_between, fibonacci_sphere};
 use gleam_core::glam::Vec3;
@@ -16,7 +16,7 @@ use gleam_core::sampling::Sample;
 use gleam_core::sphere::CubeView;
 use proptest::prelude::*;
 
-const P: ComposeParams = ComposeParams { face_res: 16, radius: 2.0, sharpness: 0.0 };
+const P: ComposeParams = ComposeParams { face_res: 16, radius: 2.0, sharpness: 0.0, fill: FillMode::Pyramid };
 
 fn both() -> [Box<dyn Composer>; 2] {
     [Box::new(ReferenceComposer::default()), Box::new(FastComposer::default())]
@@ -195,8 +195,9 @@ fn many_samples_on_one_texel_accumulate_accurately() {
         s.push(x);
     }
     let want = (num / den) as f32;
-    let out =
-        FastComposer::default().compose(&s, &ComposeParams { face_res: res, radius: 1.0, sharpness: 0.0 }, &mut NoClock).expect("compose");
+    let out = FastComposer::default()
+        .compose(&s, &ComposeParams { face_res: res, radius: 1.0, sharpness: 0.0, fill: FillMode::Pyramid }, &mut NoClock)
+        .expect("compose");
     let k = out.cubemap.index(Face::NegY, 3, 3);
     let got = out.cubemap.texels[k].x;
     assert!(((got - want) / want).abs() < 1e-5, "got {got}, f64 reference {want}");
@@ -294,31 +295,37 @@ fn fast_fill_finds_the_nearest_sample() {
     // centres (not the samples' exact directions), and the finest level copies
     // its parent's seed, so the choice is exact to about a parent texel
     // diagonal (2 sqrt 2 texels). Where it disagrees, the sample it chose must
-    // be within three texel angles as near.
+    // be within three texel angles as near. The local search (FillMode::Local)
+    // must agree at least as often.
     let dirs = fibonacci_sphere(60);
     let s: Vec<Sample> = dirs.iter().enumerate().map(|(k, &d)| sample(d, Vec3::splat(1.0 + k as f32))).collect();
     let p = ComposeParams { face_res: 32, ..P };
     let r = ReferenceComposer::default().compose(&s, &p, &mut NoClock).expect("reference");
-    let f = FastComposer::default().compose(&s, &p, &mut NoClock).expect("fast");
     let geo = CubeGeometry::new(32);
-    let (mut holes, mut same) = (0, 0);
     let texel_angle = 2.0f32 / 32.0;
-    for k in 0..geo.len() {
-        if r.reached[k] {
-            continue;
+    let mut agreed = Vec::new();
+    for fill in [FillMode::Pyramid, FillMode::Local] {
+        let f = FastComposer::default().compose(&s, &ComposeParams { fill, ..p }, &mut NoClock).expect("fast");
+        let (mut holes, mut same) = (0, 0);
+        for k in 0..geo.len() {
+            if r.reached[k] {
+                continue;
+            }
+            holes += 1;
+            if r.cubemap.texels[k] == f.cubemap.texels[k] {
+                same += 1;
+                continue;
+            }
+            let chosen = (f.cubemap.texels[k].x - 1.0).round() as usize;
+            let nearest = (r.cubemap.texels[k].x - 1.0).round() as usize;
+            let (a, b) = (angle_between(geo.dirs[k], dirs[chosen]), angle_between(geo.dirs[k], dirs[nearest]));
+            assert!(a - b < 3.0 * texel_angle, "{fill:?}, texel {k}: chose a sample {a} rad away, the nearest is {b}");
         }
-        holes += 1;
-        if r.cubemap.texels[k] == f.cubemap.texels[k] {
-            same += 1;
-            continue;
-        }
-        let chosen = (f.cubemap.texels[k].x - 1.0).round() as usize;
-        let nearest = (r.cubemap.texels[k].x - 1.0).round() as usize;
-        let (a, b) = (angle_between(geo.dirs[k], dirs[chosen]), angle_between(geo.dirs[k], dirs[nearest]));
-        assert!(a - b < 3.0 * texel_angle, "texel {k}: chose a sample {a} rad away, the nearest is {b}");
+        eprintln!("{fill:?}: {same} of {holes} holes agree with the brute-force search");
+        assert!(same as f32 >= 0.8 * holes as f32, "{fill:?}: {same} of {holes} holes agree");
+        agreed.push(same);
     }
-    eprintln!("{same} of {holes} holes agree with the brute-force search");
-    assert!(same as f32 >= 0.8 * holes as f32, "{same} of {holes} holes agree");
+    assert!(agreed[1] >= agreed[0], "the local search agrees less often: {agreed:?}");
 }
 
 #[test]
@@ -331,7 +338,7 @@ fn incremental_composition_matches_composing_from_scratch() {
     // capacity that evicts (and shortens) batches; after each step the
     // incremental composition must equal a fresh one of the live samples.
     let mut rng = Rng::new(7);
-    let params = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0 };
+    let params = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid };
     let mut store = SampleStore::new(StoreConfig { max_age_ms: 200, capacity: 2500 });
     let mut inc = IncrementalComposer::new();
     let mut out = Composition::empty();

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use gleam_core::compose::ComposerKind;
+use gleam_core::compose::{ComposerKind, FillMode};
 use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
@@ -31,6 +31,12 @@ struct Cli {
 enum ComposerArg {
     Reference,
     Fast,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum FillArg {
+    Pyramid,
+    Local,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -76,6 +82,10 @@ struct PolicyArgs {
     /// Composer.
     #[arg(long, value_enum, default_value = "fast")]
     composer: ComposerArg,
+    /// How the fast composer fills the texels no sample reached: pyramid (fastest) or local (a search of the
+    /// nearest reached texels first: about as accurate as the reference, slower; docs/results.md).
+    #[arg(long, value_enum)]
+    fill: Option<FillArg>,
 }
 
 impl PolicyArgs {
@@ -107,6 +117,12 @@ impl PolicyArgs {
             p.order = match v {
                 OrderArg::CentreFirst => SampleOrder::CentreFirst,
                 OrderArg::Stratified => SampleOrder::Stratified,
+            };
+        }
+        if let Some(v) = self.fill {
+            p.fill = match v {
+                FillArg::Pyramid => FillMode::Pyramid,
+                FillArg::Local => FillMode::Local,
             };
         }
         p.validate()?;

@@ -77,6 +77,15 @@ struct Sweep {
     views: Vec<usize>,
 }
 
+/// The fast composer's fill (`--fill`).
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum FillArg {
+    /// The pyramid of nearest seeds.
+    Pyramid,
+    /// A search of the nearest reached texels first.
+    Local,
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// One host and N peers in this process over real QUIC on 127.0.0.1; each replays its own viewpoint.
@@ -168,6 +177,9 @@ enum Command {
         /// Radius (overrides the default).
         #[arg(long)]
         radius: Option<f32>,
+        /// The fast composer's fill: pyramid (the default) or local.
+        #[arg(long, value_enum)]
+        fill: Option<FillArg>,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -443,7 +455,7 @@ fn main() -> Result<()> {
             }
         }
         Command::Host { state_dir, queue } => gleam_sim::relaybench::host_main(&state_dir, queue)?,
-        Command::EstimatorError { sweep: Sweep { maps_dir, maps, views }, policy, samples, sharpness, radius, json } => {
+        Command::EstimatorError { sweep: Sweep { maps_dir, maps, views }, policy, samples, sharpness, radius, fill, json } => {
             let mut p = Policy::preset(&policy)?;
             if let Some(n) = samples {
                 p.samples_per_list = n;
@@ -453,6 +465,12 @@ fn main() -> Result<()> {
             }
             if let Some(v) = radius {
                 p.radius = v;
+            }
+            if let Some(v) = fill {
+                p.fill = match v {
+                    FillArg::Pyramid => gleam_core::compose::FillMode::Pyramid,
+                    FillArg::Local => gleam_core::compose::FillMode::Local,
+                };
             }
             p.validate()?;
             let mut rows = Vec::new();

@@ -43,13 +43,43 @@
 //!   texels, up to six dot products per empty texel above the finest level, plus
 //!   `(6 x 8²)²` at the top.
 
-use super::{check, check_params, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, Placed, EXACT_HIT};
+use super::{
+    check, check_params, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, FillMode, Placed, EXACT_HIT,
+};
 use crate::clock::{Clock, Lap, StageTimes};
 use crate::cubemap::{CubeGeometry, Face};
 use crate::sampling::Sample;
 use crate::store::{sample_is_valid, BatchKey, SampleStore};
 use glam::{DVec3, DVec4, Vec3, Vec4};
 use std::collections::BTreeMap;
+
+/// How far (texels, on one face) the finest level looks for a reached
+/// texel before it takes its parent's seed.
+const LOCAL: usize = 2;
+
+/// The rings of equal distance on a face around a texel (1, √2, 2, √5,
+/// √8 texels), as masks of the 5x5 window, bit `5 (dj + 2) + (di + 2)` for
+/// offset `(di, dj)`.
+const LOCAL_RINGS: [u32; 5] = {
+    let mut rings = [0u32; 5];
+    let mut b = 0;
+    while b < 25 {
+        let (di, dj) = (b % 5 - 2, b / 5 - 2);
+        let r = match di * di + dj * dj {
+            1 => 0,
+            2 => 1,
+            4 => 2,
+            5 => 3,
+            8 => 4,
+            _ => 5,
+        };
+        if r < 5 {
+            rings[r] |= 1 << b;
+        }
+        b += 1;
+    }
+    rings
+};
 
 /// The top level of the pull-push pyramid has faces of at most this many texels.
 const TOP_RES: usize = 8;
@@ -109,6 +139,9 @@ pub struct FastComposer {
     exact_own: Vec<(u32, f32, Vec3)>,
     /// Pyramid levels above the finest (index 0 is the first coarser one).
     levels: Vec<Level>,
+    /// One face's reached flags as rows of bits, with a border of
+    /// [`LOCAL`] texels (the finest level's local search).
+    rowbits: Vec<u64>,
     /// The valid samples placed on the cube, in input order.
     placed: Vec<(u32, Placed)>,
     /// `texel << 32 | index into placed`, sorted, so the splat walks the
@@ -394,7 +427,7 @@ impl Composer for FastComposer {
         }
         let covered = em.covered;
         let splat_ms = lap.lap_ms();
-        self.finish(out, res, covered, [splat_ms, 0.0], &mut lap);
+        self.finish(out, res, params.fill, covered, [splat_ms, 0.0], &mut lap);
         Ok(())
     }
 }
@@ -552,8 +585,16 @@ impl FastComposer {
 
     /// After the reached texels were emitted (covering `covered`
     /// steradians): fills the rest, writes the coverage and the stage times.
-    fn finish(&mut self, out: &mut Composition, res: usize, covered: f64, [splat_ms, resolve_ms]: [f64; 2], lap: &mut Lap<'_>) {
-        self.fill(&mut out.cubemap.texels, &out.reached, res);
+    fn finish(
+        &mut self,
+        out: &mut Composition,
+        res: usize,
+        mode: FillMode,
+        covered: f64,
+        [splat_ms, resolve_ms]: [f64; 2],
+        lap: &mut Lap<'_>,
+    ) {
+        self.fill(&mut out.cubemap.texels, &out.reached, res, mode);
         let fill_ms = lap.lap_ms();
         out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
         out.times = StageTimes { splat_ms, resolve_ms, fill_ms, ..StageTimes::default() };
@@ -692,7 +733,7 @@ fn push(fine: &mut Level, coarse: &Level) {
 impl FastComposer {
     /// Writes every texel not `reached` from a pyramid of nearest seeds
     /// whose level 1 the emitter built from the reached texels.
-    fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize) {
+    fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize, mode: FillMode) {
         let Some(geo) = self.geometry.as_ref() else { return };
         if self.levels.is_empty() {
             // The finest level is the top: nearest fill directly.
@@ -721,37 +762,124 @@ impl FastComposer {
             let (lo, hi) = levels.split_at_mut(l + 1);
             push(&mut lo[l], &hi[0]);
         }
-        // The finest level: every texel not reached takes its parent's seed
-        // value (the parent's seed is within one parent texel of the
-        // nearest, and a search here would cost more than the whole splat).
-        let l1 = &levels[0];
+        match mode {
+            FillMode::Pyramid => copy_parents(texels, reached, res, &levels[0]),
+            FillMode::Local => self.local_search(texels, reached, res, &levels[0]),
+        }
+        self.levels = levels;
+    }
+
+    /// The finest level of [`FillMode::Local`]: a texel not reached takes the
+    /// value of the reached texel of its face nearest to it by angle within
+    /// [`LOCAL`] texels (ring by ring of equal distance on the face), else
+    /// its parent's seed value. The neighbourhood is read as a 5x5 bit mask
+    /// from rows of reached bits (which neighbours are reached is
+    /// unpredictable: bits, not branches).
+    fn local_search(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize, l1: &Level) {
         let cr = l1.res;
+        let Some(geo) = self.geometry.as_ref() else { return };
+        // Padded rows: bit `i + LOCAL` of row `j + LOCAL` is texel (i, j).
+        let words = (res + 2 * LOCAL).div_ceil(64) + 1;
+        self.rowbits.clear();
+        self.rowbits.resize((res + 2 * LOCAL) * words, 0);
         for f in 0..6 {
+            let base = f * res * res;
+            self.rowbits.fill(0);
+            for j in 0..res {
+                let row = &mut self.rowbits[(j + LOCAL) * words..][..words];
+                for (i, &r) in reached[base + j * res..][..res].iter().enumerate() {
+                    let b = i + LOCAL;
+                    row[b >> 6] |= u64::from(r) << (b & 63);
+                }
+            }
             for j in 0..res {
                 let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
-                let base = (f * res + j) * res;
-                let row = &mut texels[base..][..res];
-                let rrow = &reached[base..][..res];
-                if res == 2 * cr {
-                    for ((pair, rpair), p) in row.chunks_exact_mut(2).zip(rrow.chunks_exact(2)).zip(prow) {
-                        let p = p.truncate();
-                        if !rpair[0] {
-                            pair[0] = p;
+                let mut i0 = 0;
+                while i0 < res {
+                    // 128 bits of each window row from column i0 - LOCAL on:
+                    // the windows of the next 64 texels are shifts of them.
+                    let w = i0 >> 6;
+                    let rows: [u128; 2 * LOCAL + 1] = std::array::from_fn(|dj| {
+                        let row = &self.rowbits[(j + dj) * words..][..words];
+                        u128::from(row[w]) | (u128::from(row[w + 1]) << 64)
+                    });
+                    for i in i0..(i0 + 64).min(res) {
+                        let k = base + j * res + i;
+                        if reached[k] {
+                            continue;
                         }
-                        if !rpair[1] {
-                            pair[1] = p;
+                        // The 5x5 window: bit 5 dj' + di' for offset (di' - 2, dj' - 2).
+                        let sh = i - i0;
+                        let m = rows.iter().enumerate().fold(0u32, |m, (dj, r)| m | ((((r >> sh) & 0x1f) as u32) << (5 * dj)));
+                        let mut pick = None;
+                        for ring in LOCAL_RINGS {
+                            let hits = m & ring;
+                            if hits == 0 {
+                                continue;
+                            }
+                            let offset = |b: u32| ((b % 5) as isize - 2, (b / 5) as isize - 2);
+                            let (di, dj) = if hits.count_ones() == 1 {
+                                offset(hits.trailing_zeros())
+                            } else {
+                                // Several at this distance: the nearest by angle.
+                                let d = geo.dirs[k];
+                                let (mut best, mut at) = (f32::NEG_INFINITY, (0, 0));
+                                let mut h = hits;
+                                while h != 0 {
+                                    let (di, dj) = offset(h.trailing_zeros());
+                                    h &= h - 1;
+                                    let c = d.dot(geo.dirs[k.wrapping_add_signed(dj * res as isize + di)]);
+                                    if c > best {
+                                        best = c;
+                                        at = (di, dj);
+                                    }
+                                }
+                                at
+                            };
+                            pick = Some(k.wrapping_add_signed(dj * res as isize + di));
+                            break;
                         }
+                        texels[k] = match pick {
+                            Some(n) => texels[n],
+                            None => prow[(i / 2).min(cr - 1)].truncate(),
+                        };
                     }
-                } else {
-                    for (i, (t, &r)) in row.iter_mut().zip(rrow).enumerate() {
-                        if !r {
-                            *t = prow[(i / 2).min(cr - 1)].truncate();
-                        }
+                    i0 += 64;
+                }
+            }
+        }
+    }
+}
+
+/// The finest level of [`FillMode::Pyramid`]: every texel not reached takes
+/// its parent's seed value (the parent's seed is within one parent texel of
+/// the nearest, and a search here would cost more than the whole splat).
+fn copy_parents(texels: &mut [Vec3], reached: &[bool], res: usize, l1: &Level) {
+    let cr = l1.res;
+    for f in 0..6 {
+        for j in 0..res {
+            let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
+            let base = (f * res + j) * res;
+            let row = &mut texels[base..][..res];
+            let rrow = &reached[base..][..res];
+            if res == 2 * cr {
+                for ((pair, rpair), p) in row.chunks_exact_mut(2).zip(rrow.chunks_exact(2)).zip(prow) {
+                    let p = p.truncate();
+                    if !rpair[0] {
+                        pair[0] = p;
+                    }
+                    if !rpair[1] {
+                        pair[1] = p;
+                    }
+                }
+            } else {
+                for (i, (t, &r)) in row.iter_mut().zip(rrow).enumerate() {
+                    if !r {
+                        *t = prow[(i / 2).min(cr - 1)].truncate();
                     }
                 }
             }
         }
-        self.levels = levels;
     }
 }
 
@@ -937,7 +1065,7 @@ impl IncrementalComposer {
         }
         let covered = em.covered;
         let resolve_ms = lap.lap_ms();
-        self.inner.finish(out, res, covered, [splat_ms, resolve_ms], &mut lap);
+        self.inner.finish(out, res, params.fill, covered, [splat_ms, resolve_ms], &mut lap);
         Ok(())
     }
 

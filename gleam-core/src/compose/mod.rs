@@ -49,6 +49,24 @@ pub struct ComposeParams {
     /// weight is `r_i (Omega_texel / Omega_i)^gamma / d`. 0 for the paper's
     /// `r_i / d`.
     pub sharpness: f32,
+    /// How the fast composer fills the texels no sample reached (the
+    /// reference always searches every sample).
+    pub fill: FillMode,
+}
+
+/// How [`fast::FastComposer`] fills the texels no sample reached.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum FillMode {
+    /// Each empty texel takes the seed its pyramid of nearest seeds gives it
+    /// (the fastest; a few percent higher log error than the reference's
+    /// nearest-sample search, docs/results.md).
+    #[default]
+    Pyramid,
+    /// As `Pyramid`, but an empty texel first takes the reached texel of its
+    /// face nearest by angle within two texels: about as accurate as the
+    /// reference at the SV budget, and slower (docs/results.md).
+    Local,
 }
 
 /// The weight factor of a sample for its sharpness:
