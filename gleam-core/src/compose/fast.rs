@@ -366,6 +366,7 @@ impl Composer for FastComposer {
         // Contributions across edges first (they may land on any face, in
         // any order): collected, then sorted by texel.
         {
+            // Across edges only: no window rows are written.
             let mut sink = WindowSink { rows: &mut [], used: &mut [], mask: 0, res, spill: &mut self.spill, exact: &mut self.exact };
             for &o in &self.order {
                 let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
@@ -382,11 +383,14 @@ impl Composer for FastComposer {
         let mask = slots - 1;
         for f in 0..6 {
             let mut flushed = 0; // rows of face f resolved so far
-            while next < self.order.len() && (self.order[next] >> 32) as usize / (res * res) == f {
-                let (idx, p) = self.placed[(self.order[next] & 0xffff_ffff) as usize];
-                let home = ((self.order[next] >> 32) as usize / res) % res;
-                // Rows more than `reach` above this sample's are final.
-                while flushed + reach < home {
+            loop {
+                // The next sample of this face, if any, and its row.
+                let sample = (next < self.order.len() && (self.order[next] >> 32) as usize / (res * res) == f)
+                    .then(|| (self.order[next], ((self.order[next] >> 32) as usize / res) % res));
+                // Rows more than `reach` above that sample's are final (all
+                // of them after the face's last sample).
+                let until = sample.map_or(res, |(_, home)| home.saturating_sub(reach));
+                while flushed < until {
                     resolve_row(
                         &mut self.rows[(flushed & mask) * res..][..res],
                         &mut self.used[flushed & mask],
@@ -399,7 +403,10 @@ impl Composer for FastComposer {
                     );
                     flushed += 1;
                 }
-                let s = &samples[idx as usize];
+                let Some((o, _)) = sample else { break };
+                let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
+                // The sample's own face only: its contributions across
+                // edges are in the spill already.
                 let mut sink = WindowSink {
                     rows: &mut self.rows,
                     used: &mut self.used,
@@ -408,21 +415,8 @@ impl Composer for FastComposer {
                     spill: &mut Vec::new(),
                     exact: &mut self.exact_own,
                 };
-                splat_sample(&mut sink, s, &p, res, params, half, 1.0, Parts::Own);
+                splat_sample(&mut sink, &samples[idx as usize], &p, res, params, half, 1.0, Parts::Own);
                 next += 1;
-            }
-            while flushed < res {
-                resolve_row(
-                    &mut self.rows[(flushed & mask) * res..][..res],
-                    &mut self.used[flushed & mask],
-                    &self.spill,
-                    &self.exact,
-                    &self.exact_own,
-                    &mut resolver,
-                    (f, flushed),
-                    &mut em,
-                );
-                flushed += 1;
             }
         }
         let covered = em.covered;

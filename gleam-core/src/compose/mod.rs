@@ -65,7 +65,9 @@ pub enum FillMode {
     Pyramid,
     /// As `Pyramid`, but an empty texel first takes the reached texel of its
     /// face nearest by angle within two texels: about as accurate as the
-    /// reference at the SV budget, and slower (docs/results.md).
+    /// reference at the SV budget, and slower (docs/results.md). (Faces of
+    /// 8 texels or fewer have no pyramid: both modes search every reached
+    /// texel there.)
     Local,
 }
 
