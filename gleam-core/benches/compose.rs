@@ -9,6 +9,7 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::clock::NoClock;
+use gleam_core::compose::fast::FastComposer;
 use gleam_core::compose::reference::{NearestFill, ReferenceComposer};
 use gleam_core::compose::{ComposeParams, Composer, ComposerKind, Composition, FillMode};
 use gleam_core::glam::{DVec3, Vec3};
@@ -85,6 +86,28 @@ fn bench(c: &mut Criterion) {
         }
     }
     local.finish();
+
+    // The fast composer on one thread against several (the default is
+    // `fast::DEFAULT_THREADS`), same samples, same run; the output is the
+    // same bit for bit.
+    let mut threads = c.benchmark_group("fast-threads");
+    threads.sample_size(20);
+    for name in ["SV", "MV5"] {
+        let policy = Policy::preset(name).expect("preset");
+        let samples = samples_for(&policy, &env);
+        let params = policy.compose_params();
+        for n in [1, 2] {
+            let mut composer = FastComposer::with_threads(n);
+            let mut out = Composition::empty();
+            threads.bench_function(format!("{name}/{n} thread{}", if n == 1 { "" } else { "s" }), |b| {
+                b.iter(|| {
+                    composer.compose_into(black_box(&samples), &params, &mut NoClock, &mut out).expect("compose");
+                    black_box(&out);
+                })
+            });
+        }
+    }
+    threads.finish();
 
     // What the numerics suite's fix of the reference fill costs: the fill
     // that averages equally near samples against the old first-nearest rule,

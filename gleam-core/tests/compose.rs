@@ -381,3 +381,62 @@ fn incremental_composition_matches_composing_from_scratch() {
     println!("worst relative texel difference over {} steps: {worst:e}", REBUILD_EVERY + 40);
     assert!(worst < 1e-4, "incremental and fresh compositions differ by {worst}");
 }
+
+#[test]
+fn fast_output_does_not_depend_on_threads() {
+    // A composition split into parts of rows, one thread each, must equal the
+    // one-thread composition bit for bit: each texel gets the same
+    // contributions in the same order. Samples clustered in a cap (so the
+    // parts' bounds fall inside a face) and uniform; odd resolutions; exact
+    // hits down a column of every face (so some sit on any bound).
+    use gleam_core::rng::Rng;
+    assert_eq!(FastComposer::with_threads(0).threads(), 1);
+    let mut rng = Rng::new(11);
+    let cases = [
+        (32, 2.0, 3000, false),
+        (33, 1.0, 600, false),
+        (37, 3.5, 2000, true),
+        (64, 2.0, 8000, true),
+        (100, 2.0, 4000, false),
+        (128, 2.0, 4000, true),
+    ];
+    for (res, radius, n, clustered) in cases {
+        let axis = Vec3::new(0.3, 0.8, -0.5).normalize();
+        let mut s: Vec<Sample> = (0..n)
+            .filter_map(|_| {
+                let v = Vec3::new(rng.uniform() as f32 - 0.5, rng.uniform() as f32 - 0.5, rng.uniform() as f32 - 0.5);
+                let d = if clustered { (axis + 0.6 * v).try_normalize()? } else { v.try_normalize()? };
+                Some(Sample {
+                    reliability: 0.1 + rng.uniform() as f32,
+                    footprint_sr: 1e-4 * (1.0 + rng.uniform() as f32),
+                    ..sample(d, smooth(d) * (0.2 + 5.0 * rng.uniform() as f32))
+                })
+            })
+            .collect();
+        let geo = CubeGeometry::new(res);
+        for f in 0..6 {
+            for j in 0..res {
+                let d = geo.dirs[(f * res + j) * res + 5];
+                s.push(Sample { reliability: 0.5, ..sample(d, Vec3::new(3.0, 2.0, 1.0)) });
+            }
+        }
+        for fill in [FillMode::Pyramid, FillMode::Local] {
+            let p = ComposeParams { face_res: res, radius, sharpness: 2.0, fill };
+            let one = FastComposer::with_threads(1).compose(&s, &p, &mut NoClock).expect("compose");
+            for threads in 2..=5 {
+                let many = FastComposer::with_threads(threads).compose(&s, &p, &mut NoClock).expect("compose");
+                let reached = one.reached.iter().zip(&many.reached).filter(|(a, b)| a != b).count();
+                assert_eq!(reached, 0, "res {res}, {threads} threads, {fill:?}: {reached} reached flags differ");
+                let differ = one
+                    .cubemap
+                    .texels
+                    .iter()
+                    .zip(&many.cubemap.texels)
+                    .filter(|(a, b)| a.to_array().map(f32::to_bits) != b.to_array().map(f32::to_bits))
+                    .count();
+                assert_eq!(differ, 0, "res {res}, {threads} threads, {fill:?}: {differ} texels differ");
+                assert_eq!(many.coverage.to_bits(), one.coverage.to_bits(), "res {res}, {threads} threads: coverage");
+            }
+        }
+    }
+}

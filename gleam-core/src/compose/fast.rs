@@ -118,37 +118,61 @@ impl Level {
 }
 
 /// The fast composer. It keeps its buffers between calls.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct FastComposer {
+    /// Threads each composition uses (1 to [`MAX_THREADS`]).
+    threads: usize,
     /// Per-resolution tables for the last resolution used.
     geometry: Option<CubeGeometry>,
-    /// IDW sums, (sum w u_r, sum w u_g, sum w u_b, sum w), for a window of
-    /// rows of the face being splatted (a few KiB: it stays in L1, where
-    /// sums for every texel would not). All zero between rows.
-    rows: Vec<DVec4>,
-    /// Per window slot: the columns given any weight, `[lo, hi)`.
-    used: Vec<(u32, u32)>,
+    /// Per part of a composition: its window of sums and its exact hits.
+    parts: Vec<PartScratch>,
+    /// Solid angle reached in each row (summed in row order, so the
+    /// coverage does not depend on the parts).
+    row_cover: Vec<f64>,
     /// Contributions across face edges: (texel, sums), sorted by texel
     /// before the rows are resolved.
     spill: Vec<(u32, DVec4)>,
     /// Exact hits across face edges: (texel, weight, radiance), sorted by
     /// texel before the rows are resolved.
     exact: Vec<(u32, f32, Vec3)>,
-    /// Exact hits on the samples' own faces, made in texel order by the
-    /// window pass.
-    exact_own: Vec<(u32, f32, Vec3)>,
     /// Pyramid levels above the finest (index 0 is the first coarser one).
     levels: Vec<Level>,
     /// One face's reached flags as rows of bits, with a border of
     /// [`LOCAL`] texels (the finest level's local search).
     rowbits: Vec<u64>,
-    /// The valid samples placed on the cube, in input order.
-    placed: Vec<(u32, Placed)>,
+    /// The valid samples placed on the cube, in input order: index into
+    /// the samples, sharpness weight ([`sharpness_weight`]), placement.
+    placed: Vec<(u32, f32, Placed)>,
     /// `texel << 32 | index into placed`, sorted, so the splat walks the
     /// accumulator in memory order (sampling orders such as the stratified
     /// one are deliberately incoherent in space). Plain integers sort several
     /// times faster than the placed records.
     order: Vec<u64>,
+}
+
+impl Default for FastComposer {
+    /// A composer using [`DEFAULT_THREADS`] threads.
+    fn default() -> FastComposer {
+        FastComposer::with_threads(DEFAULT_THREADS)
+    }
+}
+
+impl FastComposer {
+    /// A composer with no buffers yet, one thread.
+    fn empty() -> FastComposer {
+        FastComposer {
+            threads: 1,
+            geometry: None,
+            parts: Vec::new(),
+            row_cover: Vec::new(),
+            spill: Vec::new(),
+            exact: Vec::new(),
+            levels: Vec::new(),
+            rowbits: Vec::new(),
+            placed: Vec::new(),
+            order: Vec::new(),
+        }
+    }
 }
 
 impl FastComposer {
@@ -262,9 +286,18 @@ enum Parts {
 /// asked for); `sign` +1 adds, -1 takes the sample out again.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn splat_sample<S: Sink>(sink: &mut S, s: &Sample, p: &Placed, res: usize, params: &ComposeParams, half: f32, sign: f64, parts: Parts) {
+fn splat_sample<S: Sink>(
+    sink: &mut S,
+    s: &Sample,
+    p: &Placed,
+    wscale: f32,
+    res: usize,
+    params: &ComposeParams,
+    half: f32,
+    sign: f64,
+    parts: Parts,
+) {
     let radius = params.radius;
-    let wscale = sharpness_weight(s, res, params);
     if parts != Parts::Across {
         splat_face(sink, s, wscale, p.face, p.px, p.py, res, radius, sign, true);
     }
@@ -352,15 +385,7 @@ impl Composer for FastComposer {
         self.prepare(res);
         let mut lap = Lap::start(clock);
         let half = res as f32 * 0.5;
-        self.place_sorted(samples, res);
-        // Window of rows: a sample splats its own face's rows within `reach`
-        // of its own, and the samples come in row order.
-        let reach = params.radius as usize + 1;
-        let slots = (2 * reach + 2).next_power_of_two().min(res.next_power_of_two());
-        self.rows.clear();
-        self.rows.resize(slots * res, DVec4::ZERO);
-        self.used.clear();
-        self.used.resize(slots, EMPTY_SPAN);
+        self.place_sorted(samples, params);
         self.exact.clear();
         self.spill.clear();
         // Contributions across edges first (they may land on any face, in
@@ -369,60 +394,253 @@ impl Composer for FastComposer {
             // Across edges only: no window rows are written.
             let mut sink = WindowSink { rows: &mut [], used: &mut [], mask: 0, res, spill: &mut self.spill, exact: &mut self.exact };
             for &o in &self.order {
-                let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
-                splat_sample(&mut sink, &samples[idx as usize], &p, res, params, half, 1.0, Parts::Across);
+                let (idx, w, p) = self.placed[(o & 0xffff_ffff) as usize];
+                splat_sample(&mut sink, &samples[idx as usize], &p, w, res, params, half, 1.0, Parts::Across);
             }
         }
         self.spill.sort_by_key(|e| e.0);
         self.exact.sort_by_key(|e| e.0);
-        let mut resolver = RowResolver { next_spill: 0, next_exact: 0, next_own: 0 };
-        self.exact_own.clear();
-        let Some(geo) = self.geometry.as_ref() else { return Err(ComposeError::FaceRes(res)) };
-        let mut em = Emitter::new(out, res, self.levels.first_mut(), geo);
-        let mut next = 0; // into order
-        let mask = slots - 1;
-        for f in 0..6 {
-            let mut flushed = 0; // rows of face f resolved so far
-            loop {
-                // The next sample of this face, if any, and its row.
-                let sample = (next < self.order.len() && (self.order[next] >> 32) as usize / (res * res) == f)
-                    .then(|| (self.order[next], ((self.order[next] >> 32) as usize / res) % res));
-                // Rows more than `reach` above that sample's are final (all
-                // of them after the face's last sample).
-                let until = sample.map_or(res, |(_, home)| home.saturating_sub(reach));
-                while flushed < until {
-                    resolve_row(
-                        &mut self.rows[(flushed & mask) * res..][..res],
-                        &mut self.used[flushed & mask],
-                        &self.spill,
-                        &self.exact,
-                        &self.exact_own,
-                        &mut resolver,
-                        (f, flushed),
-                        &mut em,
-                    );
-                    flushed += 1;
-                }
-                let Some((o, _)) = sample else { break };
-                let (idx, p) = self.placed[(o & 0xffff_ffff) as usize];
-                // The sample's own face only: its contributions across
-                // edges are in the spill already.
-                let mut sink = WindowSink {
-                    rows: &mut self.rows,
-                    used: &mut self.used,
-                    mask,
-                    res,
-                    spill: &mut Vec::new(),
-                    exact: &mut self.exact_own,
-                };
-                splat_sample(&mut sink, &samples[idx as usize], &p, res, params, half, 1.0, Parts::Own);
-                next += 1;
-            }
+        let bounds = self.splat_bounds(res);
+        let parts = bounds.len() - 1;
+        let n = 6 * res * res;
+        out.cubemap.res = res;
+        out.cubemap.texels.resize(n, Vec3::ZERO);
+        out.reached.resize(n, false);
+        self.row_cover.resize(6 * res, 0.0);
+        if self.parts.len() < parts {
+            self.parts.resize_with(parts, PartScratch::default);
         }
-        let covered = em.covered;
+        let Some(geo) = self.geometry.as_ref() else { return Err(ComposeError::FaceRes(res)) };
+        // Every per-row buffer split at the parts' bounds: each part owns
+        // its rows of the map, of the reached flags, of the row coverage and
+        // of pyramid levels 1 and 2.
+        let (l1, l2) = match self.levels.as_mut_slice() {
+            [] => (None, None),
+            [a] => (Some(a), None),
+            [a, b, ..] => (Some(a), Some(b)),
+        };
+        let mut l1_parts = level_parts(l1, &bounds, res);
+        let mut l2_parts = level_parts(l2, &bounds, res);
+        let texels = split_at_bounds(&mut out.cubemap.texels, &bounds, res);
+        let reached = split_at_bounds(&mut out.reached, &bounds, res);
+        let covers = split_at_bounds(&mut self.row_cover, &bounds, 1);
+        let input = SplatInput { samples, params, order: &self.order, placed: &self.placed, spill: &self.spill, exact: &self.exact };
+        let mut jobs = Vec::with_capacity(parts);
+        for ((((w, t), r), c), scratch) in bounds.windows(2).zip(texels).zip(reached).zip(covers).zip(&mut self.parts) {
+            jobs.push(SplatJob {
+                rows: (w[0], w[1]),
+                em: Emitter::new(t, r, c, w[0], l1_parts.next().flatten(), res, geo),
+                l2: l2_parts.next().flatten(),
+                scratch,
+            });
+        }
+        run_jobs(jobs, |job| job.run(&input));
+        let covered: f64 = self.row_cover.iter().sum();
         let splat_ms = lap.lap_ms();
-        self.finish(out, res, params.fill, covered, [splat_ms, 0.0], &mut lap);
+        self.finish(out, res, params.fill, covered, [splat_ms, 0.0], true, &mut lap);
         Ok(())
+    }
+}
+
+/// Runs `f` on every job: the first on this thread and each other one on
+/// a thread of its own (scoped: all have finished on return).
+fn run_jobs<J: Send>(jobs: Vec<J>, f: impl Fn(J) + Sync) {
+    let mut jobs = jobs.into_iter();
+    let Some(first) = jobs.next() else { return };
+    if jobs.len() == 0 {
+        f(first);
+        return;
+    }
+    let f = &f;
+    std::thread::scope(|s| {
+        for job in jobs {
+            s.spawn(move || f(job));
+        }
+        f(first);
+    });
+}
+
+/// The row of a coarser level (faces of `cr`) holding the parents of the
+/// rows from global row `g` of faces of `fr` on: each halving maps local
+/// row `j` to `j / 2`. (`g` must be at a face-local row that each halving
+/// keeps even, or a face's first row.)
+fn coarse_row(g: usize, fr: usize, cr: usize) -> usize {
+    let (f, mut j, mut r) = (g / fr, g % fr, fr);
+    while r > cr {
+        j /= 2;
+        r = r.div_ceil(2);
+    }
+    f * cr + j
+}
+
+/// `v`, rows of `width` elements, split at the row `bounds` (the first 0,
+/// the last the number of rows).
+fn split_at_bounds<'a, T>(v: &'a mut [T], bounds: &[usize], width: usize) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(bounds.len().saturating_sub(1));
+    let mut rest = v;
+    for w in bounds.windows(2) {
+        let (a, b) = std::mem::take(&mut rest).split_at_mut((w[1] - w[0]) * width);
+        out.push(a);
+        rest = b;
+    }
+    out
+}
+
+/// The rows of one pyramid level that one part owns.
+struct RowsMut<'a> {
+    /// Face resolution of the level.
+    res: usize,
+    /// The level's texel directions (all faces).
+    dirs: &'a [Vec4],
+    /// First global row held (over all faces).
+    g0: usize,
+    /// One past the last.
+    g1: usize,
+    /// Seeds of those rows.
+    seed: &'a mut [Vec4],
+    /// Values of those rows.
+    value: &'a mut [Vec4],
+}
+
+/// `level`'s rows split for parts whose finest rows (faces of `res`) are
+/// split at `bounds` (`None` for each part without the level).
+fn level_parts<'a>(level: Option<&'a mut Level>, bounds: &[usize], res: usize) -> std::vec::IntoIter<Option<RowsMut<'a>>> {
+    let Some(Level { res: lr, dirs, value, seed }) = level else {
+        return std::iter::repeat_with(|| None).take(bounds.len() - 1).collect::<Vec<_>>().into_iter();
+    };
+    let lb: Vec<usize> = bounds.iter().map(|&g| coarse_row(g, res, *lr)).collect();
+    let s = split_at_bounds(seed, &lb, *lr);
+    let v = split_at_bounds(value, &lb, *lr);
+    lb.windows(2)
+        .zip(s.into_iter().zip(v))
+        .map(|(w, (seed, value))| Some(RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value }))
+        .collect::<Vec<_>>()
+        .into_iter()
+}
+
+/// What every part of the splat reads.
+struct SplatInput<'a> {
+    /// The samples.
+    samples: &'a [Sample],
+    /// Composition parameters.
+    params: &'a ComposeParams,
+    /// Sample order by texel (see [`FastComposer::order`]).
+    order: &'a [u64],
+    /// The placed samples.
+    placed: &'a [(u32, f32, Placed)],
+    /// Contributions across edges, sorted by texel.
+    spill: &'a [(u32, DVec4)],
+    /// Exact hits across edges, sorted by texel.
+    exact: &'a [(u32, f32, Vec3)],
+}
+
+/// One part of the splat: the rows it resolves and where their results go.
+struct SplatJob<'a> {
+    /// Global rows `[a, b)` of the map (over all faces).
+    rows: (usize, usize),
+    /// Writes the part's texels, reached flags, coverage and level-1 seeds.
+    em: Emitter<'a>,
+    /// The part's rows of level 2, pulled from its level-1 rows.
+    l2: Option<RowsMut<'a>>,
+    /// The part's window of sums and exact hits.
+    scratch: &'a mut PartScratch,
+}
+
+impl SplatJob<'_> {
+    /// Splats and resolves the part's rows, then pulls its level-2 rows.
+    fn run(mut self, input: &SplatInput<'_>) {
+        window_pass(self.rows, input, self.scratch, &mut self.em);
+        if let (Some(l1), Some(l2)) = (self.em.l1.as_ref(), self.l2.as_mut()) {
+            pull_rows(l1.seed, l1.value, l1.g0, l1.res, l2);
+        }
+    }
+}
+
+/// Per-part scratch of the window pass.
+#[derive(Debug, Default)]
+struct PartScratch {
+    /// IDW sums, (sum w u_r, sum w u_g, sum w u_b, sum w), for a window of
+    /// rows of the face being splatted (a few KiB: it stays in L1, where
+    /// sums for every texel would not). All zero between rows.
+    rows: Vec<DVec4>,
+    /// Per window slot: the columns given any weight, `[lo, hi)`.
+    used: Vec<(u32, u32)>,
+    /// Exact hits on the samples' own faces, made in texel order by the
+    /// window pass.
+    exact_own: Vec<(u32, f32, Vec3)>,
+}
+
+/// Sums the samples of one part's rows `[a, b)` (global) into a window of
+/// rows and resolves each row as soon as the window has passed it (the
+/// samples are sorted by texel, and a sample reaches rows within `reach` of
+/// its own). A part that starts or ends inside a face also splats the
+/// samples within reach of its rows from outside them, and throws away the
+/// rows that are not its own: each texel gets every contribution in the
+/// same order as with a single part, so the output does not depend on the
+/// split.
+fn window_pass((a, b): (usize, usize), input: &SplatInput<'_>, scratch: &mut PartScratch, em: &mut Emitter<'_>) {
+    let params = input.params;
+    let res = params.face_res;
+    let half = res as f32 * 0.5;
+    let reach = params.radius as usize + 1;
+    let slots = (2 * reach + 2).next_power_of_two().min(res.next_power_of_two());
+    let mask = slots - 1;
+    scratch.rows.clear();
+    scratch.rows.resize(slots * res, DVec4::ZERO);
+    scratch.used.clear();
+    scratch.used.resize(slots, EMPTY_SPAN);
+    scratch.exact_own.clear();
+    let PartScratch { rows, used, exact_own } = scratch;
+    let mut rr = RowResolver {
+        next_spill: input.spill.partition_point(|e| (e.0 as usize) < a * res),
+        next_exact: input.exact.partition_point(|e| (e.0 as usize) < a * res),
+        next_own: 0,
+    };
+    let order = input.order;
+    for f in a / res..b.div_ceil(res) {
+        // Rows [lo, hi) of this face are the part's; samples whose rows are
+        // in [from, to) reach them.
+        let (lo, hi) = (a.max(f * res) - f * res, b.min((f + 1) * res) - f * res);
+        let (from, to) = (lo.saturating_sub(reach), (hi + reach).min(res));
+        let key_hi = ((f * res + to) * res) as u64;
+        let mut next = order.partition_point(|&o| (o >> 32) < ((f * res + from) * res) as u64);
+        let mut flushed = from.saturating_sub(reach); // rows above were never written
+        loop {
+            // The next sample, if any, and its row.
+            let sample =
+                (next < order.len() && (order[next] >> 32) < key_hi).then(|| (order[next], ((order[next] >> 32) as usize / res) % res));
+            // Rows more than `reach` above that sample's are final (all of
+            // the part's after the last sample).
+            let until = sample.map_or(hi, |(_, home)| home.saturating_sub(reach).min(hi));
+            while flushed < until {
+                let slot = flushed & mask;
+                if flushed < lo {
+                    discard(rows, used, slot, res);
+                } else {
+                    resolve_row(&mut rows[slot * res..][..res], &mut used[slot], input, exact_own, &mut rr, (f, flushed), em);
+                }
+                flushed += 1;
+            }
+            let Some((o, _)) = sample else { break };
+            let (idx, w, p) = input.placed[(o & 0xffff_ffff) as usize];
+            // The sample's own face only: its contributions across edges
+            // are in the spill already.
+            let mut sink = WindowSink { rows, used, mask, res, spill: &mut Vec::new(), exact: exact_own };
+            splat_sample(&mut sink, &input.samples[idx as usize], &p, w, res, params, half, 1.0, Parts::Own);
+            next += 1;
+        }
+        // Rows below the part's (another part resolves them).
+        for slot in 0..slots {
+            discard(rows, used, slot, res);
+        }
+    }
+}
+
+/// Clears window slot `slot` (faces of `res`) without resolving it.
+fn discard(rows: &mut [DVec4], used: &mut [(u32, u32)], slot: usize, res: usize) {
+    let (lo, hi) = std::mem::replace(&mut used[slot], EMPTY_SPAN);
+    if lo < hi {
+        rows[slot * res + lo as usize..slot * res + hi as usize].fill(DVec4::ZERO);
     }
 }
 
@@ -440,17 +658,23 @@ struct RowResolver {
 }
 
 /// Where resolved texels go, in one pass: the map, the reached flags, the
-/// covered solid angle and level 1 of the fill pyramid (each coarse texel
-/// keeps its reached child nearest to its centre).
+/// covered solid angle of each row and level 1 of the fill pyramid (each
+/// coarse texel keeps its reached child nearest to its centre). It holds
+/// the rows from global row `g0` on (all of them, or one part's).
 struct Emitter<'a> {
-    /// The map's texels.
+    /// The map's texels, from row `g0` on.
     texels: &'a mut [Vec3],
-    /// The composition's reached flags.
+    /// The composition's reached flags, from row `g0` on.
     reached: &'a mut [bool],
-    /// Solid angle of the texels emitted so far, steradians.
+    /// Solid angle emitted in each row, steradians, from row `g0` on.
+    row_cover: &'a mut [f64],
+    /// Solid angle emitted in the current row so far.
     covered: f64,
-    /// Level 1 of the pyramid (`None` when the finest level is the top).
-    l1: Option<&'a mut Level>,
+    /// The first global row held.
+    g0: usize,
+    /// Level 1 of the pyramid, the rows of the parents of those held
+    /// (`None` when the finest level is the top).
+    l1: Option<RowsMut<'a>>,
     /// Face resolution.
     res: usize,
     /// Each finest texel's direction.
@@ -460,64 +684,73 @@ struct Emitter<'a> {
 }
 
 impl<'a> Emitter<'a> {
-    /// Resets `out` for a map of `res` and the pyramid's level 1.
-    fn new(out: &'a mut Composition, res: usize, l1: Option<&'a mut Level>, geo: &'a CubeGeometry) -> Emitter<'a> {
-        let n = 6 * res * res;
-        out.cubemap.res = res;
-        out.cubemap.texels.resize(n, Vec3::ZERO);
-        out.reached.clear();
-        out.reached.resize(n, false);
+    /// An emitter of the rows from global row `g0` on that `texels`,
+    /// `reached` and `row_cover` hold, `l1` the rows of their parents;
+    /// clears their reached flags and seeds.
+    fn new(
+        texels: &'a mut [Vec3],
+        reached: &'a mut [bool],
+        row_cover: &'a mut [f64],
+        g0: usize,
+        l1: Option<RowsMut<'a>>,
+        res: usize,
+        geo: &'a CubeGeometry,
+    ) -> Emitter<'a> {
+        reached.fill(false);
+        row_cover.fill(0.0);
         let mut l1 = l1;
-        if let Some(l) = l1.as_deref_mut() {
+        if let Some(l) = l1.as_mut() {
             l.seed.fill(NO_SEED);
         }
-        Emitter {
-            texels: &mut out.cubemap.texels,
-            reached: &mut out.reached,
-            covered: 0.0,
-            l1,
-            res,
-            dirs: &geo.dirs,
-            solid_angle: &geo.solid_angle,
-        }
+        Emitter { texels, reached, row_cover, covered: 0.0, g0, l1, res, dirs: &geo.dirs, solid_angle: &geo.solid_angle }
     }
 
     /// Texel `k`, column `i` of row `j` of face `f`, is reached, with value `v`.
     #[inline(always)]
     fn emit(&mut self, f: usize, j: usize, i: usize, k: usize, v: Vec3) {
-        self.texels[k] = v;
-        self.reached[k] = true;
+        let local = k - self.g0 * self.res;
+        self.texels[local] = v;
+        self.reached[local] = true;
         self.covered += f64::from(self.solid_angle[j * self.res + i]);
-        if let Some(l1) = self.l1.as_deref_mut() {
+        if let Some(l1) = self.l1.as_mut() {
             // The reached child nearest to its parent's centre seeds the
             // parent (measured: lower log error than the first reached
             // child, docs/results.md).
             let cr = l1.res;
             let c = (f * cr + j / 2) * cr + i / 2;
             let centre = l1.dirs[c];
-            let mut best = dot4(centre, l1.seed[c]);
-            consider(centre, &mut best, &mut l1.seed[c], &mut l1.value[c], self.dirs[k].extend(0.0), v.extend(0.0));
+            let at = c - l1.g0 * cr;
+            let mut best = dot4(centre, l1.seed[at]);
+            consider(centre, &mut best, &mut l1.seed[at], &mut l1.value[at], self.dirs[k].extend(0.0), v.extend(0.0));
         }
+    }
+
+    /// Row `g` (global) is complete: records its covered solid angle.
+    #[inline]
+    fn end_row(&mut self, g: usize) {
+        self.row_cover[g - self.g0] = std::mem::take(&mut self.covered);
     }
 }
 
-/// Resolves one row (first texel `k0`) from its window slot `row` (columns
-/// `span` given weight), after adding the row's contributions from across
-/// edges: each texel with weight takes `sum w u / sum w`, each exact hit
-/// the reliability-weighted mean of its hits. Clears the slot.
-#[allow(clippy::too_many_arguments)]
+/// Resolves row `j` of face `f` from its window slot `row` (columns `span`
+/// given weight), after adding the row's contributions from across edges:
+/// each texel with weight takes `sum w u / sum w`, each exact hit the
+/// reliability-weighted mean of its hits. Clears the slot. Exact hits on
+/// the samples' own faces (`own`) in rows before this one are skipped
+/// (rows another part resolves).
 fn resolve_row(
     row: &mut [DVec4],
     span: &mut (u32, u32),
-    spill: &[(u32, DVec4)],
-    exact: &[(u32, f32, Vec3)],
+    input: &SplatInput<'_>,
     own: &[(u32, f32, Vec3)],
     rr: &mut RowResolver,
     (f, j): (usize, usize),
     em: &mut Emitter<'_>,
 ) {
-    let k0 = (f * row.len() + j) * row.len();
-    let end = k0 + row.len();
+    let (spill, exact) = (input.spill, input.exact);
+    let res = row.len();
+    let k0 = (f * res + j) * res;
+    let end = k0 + res;
     let mut span = std::mem::replace(span, EMPTY_SPAN);
     while rr.next_spill < spill.len() && (spill[rr.next_spill].0 as usize) < end {
         let (k, c) = spill[rr.next_spill];
@@ -525,6 +758,9 @@ fn resolve_row(
         row[i as usize] += c;
         span = (span.0.min(i), span.1.max(i + 1));
         rr.next_spill += 1;
+    }
+    while rr.next_own < own.len() && (own[rr.next_own].0 as usize) < k0 {
+        rr.next_own += 1;
     }
     let in_row = |list: &[(u32, f32, Vec3)], at: usize| at < list.len() && (list[at].0 as usize) < end;
     if !in_row(exact, rr.next_exact) && !in_row(own, rr.next_own) {
@@ -535,6 +771,7 @@ fn resolve_row(
                 em.emit(f, j, i as usize, k0 + i as usize, (a.truncate() * (1.0 / a.w)).as_vec3());
             }
         }
+        em.end_row(f * res + j);
         return;
     }
     for (i, a) in row.iter_mut().enumerate() {
@@ -556,12 +793,79 @@ fn resolve_row(
             em.emit(f, j, i, k, (a.truncate() * (1.0 / a.w)).as_vec3());
         }
     }
+    em.end_row(f * res + j);
 }
 
+/// Parts of a composition made on threads of their own: at most this many
+/// (one part per thread).
+pub const MAX_THREADS: usize = 16;
+
+/// Threads a [`FastComposer`] uses by default.
+pub const DEFAULT_THREADS: usize = 2;
+
+/// Faces smaller than this are composed in one part (a thread costs more
+/// than it saves).
+const MIN_RES_FOR_PARTS: usize = 32;
+
 impl FastComposer {
+    /// A composer that splits each composition over `threads` threads (the
+    /// calling one and `threads - 1` scoped ones; clamped to 1 to
+    /// [`MAX_THREADS`]). The output does not depend on the number of threads:
+    /// each texel gets the same contributions in the same order (test
+    /// `compose::fast_output_does_not_depend_on_threads`).
+    #[must_use]
+    pub fn with_threads(threads: usize) -> FastComposer {
+        FastComposer { threads: threads.clamp(1, MAX_THREADS), ..FastComposer::empty() }
+    }
+
+    /// The number of threads each composition uses.
+    #[must_use]
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Global row bounds of the splat's parts (the first 0, the last `6 res`):
+    /// about the same number of samples in each part, each bound at a
+    /// face-local row that is a multiple of 4 (so the parts' rows of levels
+    /// 1 and 2 of the pyramid are whole).
+    fn splat_bounds(&self, res: usize) -> Vec<usize> {
+        let rows = 6 * res;
+        if self.threads <= 1 || res < MIN_RES_FOR_PARTS {
+            return vec![0, rows];
+        }
+        // Cost of the rows before global row g: its samples (each splats
+        // about a dozen texels) and a little per row.
+        let cost = |g: usize| 16 * self.order.partition_point(|&o| ((o >> 32) as usize) < g * res) + g;
+        let total = cost(rows);
+        let mut bounds = vec![0];
+        for t in 1..self.threads {
+            let target = total * t / self.threads;
+            let mut best = (usize::MAX, 0);
+            for g in (0..rows).filter(|g| g % res % 4 == 0) {
+                best = best.min((cost(g).abs_diff(target), g));
+            }
+            if best.1 > *bounds.last().unwrap_or(&0) {
+                bounds.push(best.1);
+            }
+        }
+        bounds.push(rows);
+        bounds
+    }
+
+    /// Level-1 row bounds of the fill's last step (the first 0, the last all
+    /// of level 1's rows): as many rows in each part.
+    fn fill_bounds(&self, res: usize, l1_res: usize) -> Vec<usize> {
+        let rows = 6 * l1_res;
+        let parts = if self.threads <= 1 || res < MIN_RES_FOR_PARTS { 1 } else { self.threads };
+        let mut bounds: Vec<usize> = (0..=parts).map(|t| rows * t / parts).collect();
+        bounds.dedup();
+        bounds
+    }
+
     /// Places the valid samples on the cube: `placed` in input order, `order`
     /// their indices sorted by texel (ties in input order).
-    fn place_sorted(&mut self, samples: &[Sample], res: usize) {
+    fn place_sorted(&mut self, samples: &[Sample], params: &ComposeParams) {
+        let res = params.face_res;
         self.order.clear();
         self.placed.clear();
         for (idx, s) in samples.iter().enumerate() {
@@ -571,14 +875,17 @@ impl FastComposer {
             if let Some(p) = place(s.dir, res) {
                 let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
                 self.order.push(((key as u64) << 32) | self.placed.len() as u64);
-                self.placed.push((idx as u32, p));
+                self.placed.push((idx as u32, sharpness_weight(s, res, params), p));
             }
         }
         self.order.sort_unstable();
     }
 
     /// After the reached texels were emitted (covering `covered`
-    /// steradians): fills the rest, writes the coverage and the stage times.
+    /// steradians; with level 2 of the pyramid pulled already when
+    /// `l2_pulled`): fills the rest, writes the coverage and the stage
+    /// times.
+    #[allow(clippy::too_many_arguments)]
     fn finish(
         &mut self,
         out: &mut Composition,
@@ -586,9 +893,10 @@ impl FastComposer {
         mode: FillMode,
         covered: f64,
         [splat_ms, resolve_ms]: [f64; 2],
+        l2_pulled: bool,
         lap: &mut Lap<'_>,
     ) {
-        self.fill(&mut out.cubemap.texels, &out.reached, res, mode);
+        self.fill(&mut out.cubemap.texels, &out.reached, res, mode, l2_pulled);
         let fill_ms = lap.lap_ms();
         out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
         out.times = StageTimes { splat_ms, resolve_ms, fill_ms, ..StageTimes::default() };
@@ -636,32 +944,44 @@ fn nearest_of_4(d: Vec4, c: [usize; 4], coarse: &Level) -> (f32, Vec4, Vec4) {
     (best.0.max(NO_SEED_SCORE), best.1, best.2)
 }
 
-/// Each coarse texel takes, of its children's seeds, the one nearest to its
-/// own centre.
-fn pull(fine: &Level, coarse: &mut Level) {
-    let (cr, fr) = (coarse.res, fine.res);
-    for f in 0..6 {
-        for j in 0..cr {
-            let rows = [2 * j, (2 * j + 1).min(fr - 1)];
-            let crow = (f * cr + j) * cr;
-            for i in 0..cr {
-                let c = crow + i;
-                let d = coarse.dirs[c];
-                let (mut best, mut seed, mut value) = (NO_SEED_SCORE, NO_SEED, Vec4::ZERO);
-                for (n, &fj) in rows.iter().enumerate() {
-                    if n == 1 && fj == rows[0] {
-                        break;
-                    }
-                    let frow = (f * fr + fj) * fr;
-                    for fi in 2 * i..(2 * i + 2).min(fr) {
-                        consider(d, &mut best, &mut seed, &mut value, fine.seed[frow + fi], fine.value[frow + fi]);
-                    }
+/// Each coarse texel of the rows `out` holds takes, of its children's seeds,
+/// the one nearest to its own centre. `fine_seed` and `fine_value` hold the
+/// fine level's rows (faces of `fr`) from global row `fg0` on, all the
+/// children of `out`'s rows among them.
+fn pull_rows(fine_seed: &[Vec4], fine_value: &[Vec4], fg0: usize, fr: usize, out: &mut RowsMut<'_>) {
+    let cr = out.res;
+    for g in out.g0..out.g1 {
+        let (f, j) = (g / cr, g % cr);
+        let rows = [2 * j, (2 * j + 1).min(fr - 1)];
+        for i in 0..cr {
+            let c = g * cr + i;
+            let d = out.dirs[c];
+            let (mut best, mut seed, mut value) = (NO_SEED_SCORE, NO_SEED, Vec4::ZERO);
+            for (n, &fj) in rows.iter().enumerate() {
+                if n == 1 && fj == rows[0] {
+                    break;
                 }
-                coarse.seed[c] = seed;
-                coarse.value[c] = value;
+                let frow = (f * fr + fj - fg0) * fr;
+                for fi in 2 * i..(2 * i + 2).min(fr) {
+                    consider(d, &mut best, &mut seed, &mut value, fine_seed[frow + fi], fine_value[frow + fi]);
+                }
             }
+            out.seed[c - out.g0 * cr] = seed;
+            out.value[c - out.g0 * cr] = value;
         }
     }
+}
+
+/// All rows of `level`.
+fn all_rows(level: &mut Level) -> RowsMut<'_> {
+    let Level { res, dirs, value, seed } = level;
+    RowsMut { res: *res, dirs, g0: 0, g1: 6 * *res, seed, value }
+}
+
+/// Each texel of `coarse` takes, of its children's seeds in `fine`, the one
+/// nearest to its own centre.
+fn pull(fine: &Level, coarse: &mut Level) {
+    pull_rows(&fine.seed, &fine.value, 0, fine.res, &mut all_rows(coarse));
 }
 
 /// For a texel on a face edge: the better of `(value, seed)` and the seeds of
@@ -693,41 +1013,56 @@ fn across_seams(coarse: &Level, f: usize, i: usize, j: usize, fr: usize, d: Vec4
     }
 }
 
-/// Every texel of `fine` without a seed takes the nearest of the seeds of its
-/// parent and the parent's three neighbours on its side (clamped to the
-/// face) and, on a face edge, of the coarse texels across the edge.
-fn push(fine: &mut Level, coarse: &Level) {
+/// Every texel of the rows `fine` holds without a seed takes the nearest of
+/// the seeds of its parent and the parent's three neighbours on its side
+/// (clamped to the face) and, on a face edge, of the coarse texels across
+/// the edge.
+fn push_rows(fine: &mut RowsMut<'_>, coarse: &Level) {
     let (fr, cr) = (fine.res, coarse.res);
-    for f in 0..6 {
-        for j in 0..fr {
-            let pj = (j / 2).min(cr - 1);
-            let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
-            let (prow, qrow) = ((f * cr + pj) * cr, (f * cr + qj) * cr);
-            let edge_row = j == 0 || j == fr - 1;
-            let row = (f * fr + j) * fr;
-            for i in 0..fr {
-                let k = row + i;
-                if fine.seed[k].w == 0.0 {
-                    continue;
-                }
-                let d = fine.dirs[k];
-                let pi = (i / 2).min(cr - 1);
-                let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
-                let (mut best, mut seed, mut value) = nearest_of_4(d, [prow + pi, prow + qi, qrow + pi, qrow + qi], coarse);
-                if edge_row || i == 0 || i == fr - 1 {
-                    across_seams(coarse, f, i, j, fr, d, &mut best, &mut seed, &mut value);
-                }
-                fine.seed[k] = seed;
-                fine.value[k] = value;
+    for g in fine.g0..fine.g1 {
+        let (f, j) = (g / fr, g % fr);
+        let pj = (j / 2).min(cr - 1);
+        let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
+        let (prow, qrow) = ((f * cr + pj) * cr, (f * cr + qj) * cr);
+        let edge_row = j == 0 || j == fr - 1;
+        let row = (g - fine.g0) * fr;
+        for i in 0..fr {
+            let k = row + i;
+            if fine.seed[k].w == 0.0 {
+                continue;
             }
+            let d = fine.dirs[g * fr + i];
+            let pi = (i / 2).min(cr - 1);
+            let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
+            let (mut best, mut seed, mut value) = nearest_of_4(d, [prow + pi, prow + qi, qrow + pi, qrow + qi], coarse);
+            if edge_row || i == 0 || i == fr - 1 {
+                across_seams(coarse, f, i, j, fr, d, &mut best, &mut seed, &mut value);
+            }
+            fine.seed[k] = seed;
+            fine.value[k] = value;
         }
     }
 }
 
+/// The last step of the fill for one part: its rows of level 1 take their
+/// seeds from level 2 ([`push_rows`]), then, in [`FillMode::Pyramid`], its
+/// finest rows take their parents' ([`copy_parents`]).
+struct FillJob<'a> {
+    /// The part's rows of level 1.
+    l1: RowsMut<'a>,
+    /// The part's rows of the map, from global row `t0` on.
+    texels: &'a mut [Vec3],
+    /// Their reached flags.
+    reached: &'a [bool],
+    /// The first global row of `texels`.
+    t0: usize,
+}
+
 impl FastComposer {
     /// Writes every texel not `reached` from a pyramid of nearest seeds
-    /// whose level 1 the emitter built from the reached texels.
-    fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize, mode: FillMode) {
+    /// whose level 1 the emitter built from the reached texels (and level 2
+    /// from level 1 already when `l2_pulled`).
+    fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize, mode: FillMode, l2_pulled: bool) {
         let Some(geo) = self.geometry.as_ref() else { return };
         if self.levels.is_empty() {
             // The finest level is the top: nearest fill directly.
@@ -745,20 +1080,49 @@ impl FastComposer {
             return;
         }
         let mut levels = std::mem::take(&mut self.levels);
-        for l in 1..levels.len() {
+        for l in if l2_pulled { 2 } else { 1 }..levels.len() {
             let (lo, hi) = levels.split_at_mut(l);
             pull(&lo[l - 1], &mut hi[0]);
         }
         if let Some(top) = levels.last_mut() {
             nearest_fill(top);
         }
-        for l in (0..levels.len().saturating_sub(1)).rev() {
+        for l in (1..levels.len().saturating_sub(1)).rev() {
             let (lo, hi) = levels.split_at_mut(l + 1);
-            push(&mut lo[l], &hi[0]);
+            push_rows(&mut all_rows(&mut lo[l]), &hi[0]);
         }
-        match mode {
-            FillMode::Pyramid => copy_parents(texels, reached, res, &levels[0]),
-            FillMode::Local => self.local_search(texels, reached, res, &levels[0]),
+        // Level 1 and the finest level, in parts.
+        let (first, rest) = levels.split_at_mut(1);
+        let l1 = &mut first[0];
+        let l1_res = l1.res;
+        let bounds = self.fill_bounds(res, l1_res);
+        // The finest rows under each part's level-1 rows.
+        let fine: Vec<usize> =
+            bounds.iter().map(|&p| if p == 6 * l1_res { 6 * res } else { p / l1_res * res + 2 * (p % l1_res) }).collect();
+        let l2 = rest.first();
+        {
+            let Level { res: lr, dirs, value, seed } = &mut *l1;
+            let s = split_at_bounds(seed, &bounds, *lr);
+            let v = split_at_bounds(value, &bounds, *lr);
+            let t = split_at_bounds(texels, &fine, res);
+            let r = split_rows(reached, &fine, res);
+            let mut jobs = Vec::with_capacity(bounds.len() - 1);
+            for ((((w, fw), (seed, value)), texels), reached) in
+                bounds.windows(2).zip(fine.windows(2)).zip(s.into_iter().zip(v)).zip(t).zip(r)
+            {
+                jobs.push(FillJob { l1: RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value }, texels, reached, t0: fw[0] });
+            }
+            run_jobs(jobs, |mut job| {
+                if let Some(l2) = l2 {
+                    push_rows(&mut job.l1, l2);
+                }
+                if mode == FillMode::Pyramid {
+                    copy_parents(job.texels, job.reached, job.t0, res, &job.l1);
+                }
+            });
+        }
+        if mode == FillMode::Local {
+            self.local_search(texels, reached, res, &levels[0]);
         }
         self.levels = levels;
     }
@@ -845,36 +1209,38 @@ impl FastComposer {
     }
 }
 
-/// The finest level of [`FillMode::Pyramid`]: every texel not reached takes
-/// its parent's seed value (the parent's seed is within one parent texel of
-/// the nearest, and a search here would cost more than the whole splat).
-fn copy_parents(texels: &mut [Vec3], reached: &[bool], res: usize, l1: &Level) {
+/// The finest level of [`FillMode::Pyramid`]: every texel not reached
+/// among the rows from global row `t0` on that `texels` holds takes its
+/// parent's seed value, from `l1`, which holds their parents' rows (the
+/// parent's seed is within one parent texel of the nearest, and a search
+/// here would cost more than the whole splat).
+fn copy_parents(texels: &mut [Vec3], reached: &[bool], t0: usize, res: usize, l1: &RowsMut<'_>) {
     let cr = l1.res;
-    for f in 0..6 {
-        for j in 0..res {
-            let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
-            let base = (f * res + j) * res;
-            let row = &mut texels[base..][..res];
-            let rrow = &reached[base..][..res];
-            if res == 2 * cr {
-                for ((pair, rpair), p) in row.chunks_exact_mut(2).zip(rrow.chunks_exact(2)).zip(prow) {
-                    let p = p.truncate();
-                    if !rpair[0] {
-                        pair[0] = p;
-                    }
-                    if !rpair[1] {
-                        pair[1] = p;
-                    }
-                }
-            } else {
-                for (i, (t, &r)) in row.iter_mut().zip(rrow).enumerate() {
-                    if !r {
-                        *t = prow[(i / 2).min(cr - 1)].truncate();
-                    }
+    for (n, (row, rrow)) in texels.chunks_exact_mut(res).zip(reached.chunks_exact(res)).enumerate() {
+        let (f, j) = ((t0 + n) / res, (t0 + n) % res);
+        let prow = &l1.value[((f * cr + (j / 2).min(cr - 1)) - l1.g0) * cr..][..cr];
+        if res == 2 * cr {
+            // Selects, not branches: which texels are reached is
+            // unpredictable.
+            for ((pair, rpair), p) in row.chunks_exact_mut(2).zip(rrow.chunks_exact(2)).zip(prow) {
+                let p = p.truncate();
+                pair[0] = if rpair[0] { pair[0] } else { p };
+                pair[1] = if rpair[1] { pair[1] } else { p };
+            }
+        } else {
+            for (i, (t, &r)) in row.iter_mut().zip(rrow).enumerate() {
+                if !r {
+                    *t = prow[(i / 2).min(cr - 1)].truncate();
                 }
             }
         }
     }
+}
+
+/// `v`, rows of `width` elements, split at the row `bounds` (the first 0,
+/// the last the number of rows).
+fn split_rows<'a, T>(v: &'a [T], bounds: &[usize], width: usize) -> Vec<&'a [T]> {
+    bounds.windows(2).map(|w| &v[w[0] * width..w[1] * width]).collect()
 }
 
 /// Texels without a seed take the value and seed of the seeded texel whose
@@ -1043,23 +1409,35 @@ impl IncrementalComposer {
         // Resolve every texel: exact hits win, else the IDW mean.
         let inner = &mut self.inner;
         let Some(geo) = inner.geometry.as_ref() else { return Err(ComposeError::FaceRes(res)) };
-        let mut em = Emitter::new(out, res, inner.levels.first_mut(), geo);
-        for (k, (f, j, i)) in (0..6).flat_map(|f| (0..res).flat_map(move |j| (0..res).map(move |i| (f, j, i)))).enumerate() {
-            // Sums whose contributions are all gone are reset exactly.
-            if self.exact_count[k] <= 0 {
-                self.exact_acc[k] = DVec4::ZERO;
-            }
-            if self.count[k] <= 0 {
-                self.acc[k] = DVec4::ZERO;
-            }
-            let e = if self.exact_count[k] > 0 { self.exact_acc[k] } else { self.acc[k] };
-            if self.exact_count[k] > 0 || self.count[k] > 0 {
-                em.emit(f, j, i, k, if e.w > 0.0 { (e.truncate() / e.w).as_vec3().max(Vec3::ZERO) } else { Vec3::ZERO });
+        let n = 6 * res * res;
+        out.cubemap.res = res;
+        out.cubemap.texels.resize(n, Vec3::ZERO);
+        out.reached.resize(n, false);
+        inner.row_cover.resize(6 * res, 0.0);
+        let l1 = inner.levels.first_mut().map(all_rows);
+        let mut em = Emitter::new(&mut out.cubemap.texels, &mut out.reached, &mut inner.row_cover, 0, l1, res, geo);
+        for f in 0..6 {
+            for j in 0..res {
+                for i in 0..res {
+                    let k = (f * res + j) * res + i;
+                    // Sums whose contributions are all gone are reset exactly.
+                    if self.exact_count[k] <= 0 {
+                        self.exact_acc[k] = DVec4::ZERO;
+                    }
+                    if self.count[k] <= 0 {
+                        self.acc[k] = DVec4::ZERO;
+                    }
+                    let e = if self.exact_count[k] > 0 { self.exact_acc[k] } else { self.acc[k] };
+                    if self.exact_count[k] > 0 || self.count[k] > 0 {
+                        em.emit(f, j, i, k, if e.w > 0.0 { (e.truncate() / e.w).as_vec3().max(Vec3::ZERO) } else { Vec3::ZERO });
+                    }
+                }
+                em.end_row(f * res + j);
             }
         }
-        let covered = em.covered;
+        let covered: f64 = inner.row_cover.iter().sum();
         let resolve_ms = lap.lap_ms();
-        self.inner.finish(out, res, params.fill, covered, [splat_ms, resolve_ms], &mut lap);
+        self.inner.finish(out, res, params.fill, covered, [splat_ms, resolve_ms], false, &mut lap);
         Ok(())
     }
 
@@ -1067,13 +1445,13 @@ impl IncrementalComposer {
     fn splat_batch(&mut self, samples: &[Sample], params: &ComposeParams, sign: f64) {
         let res = params.face_res;
         let half = res as f32 * 0.5;
-        self.inner.place_sorted(samples, res);
+        self.inner.place_sorted(samples, params);
         self.exact.clear();
         let mut sink =
             AccSink { acc: &mut self.acc, count: &mut self.count, step: if sign < 0.0 { -1 } else { 1 }, exact: &mut self.exact };
         for &o in &self.inner.order {
-            let (idx, p) = self.inner.placed[(o & 0xffff_ffff) as usize];
-            splat_sample(&mut sink, &samples[idx as usize], &p, res, params, half, sign, Parts::All);
+            let (idx, w, p) = self.inner.placed[(o & 0xffff_ffff) as usize];
+            splat_sample(&mut sink, &samples[idx as usize], &p, w, res, params, half, sign, Parts::All);
         }
         for &(k, r, v) in &self.exact {
             let k = k as usize;
