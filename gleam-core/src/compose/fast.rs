@@ -15,6 +15,15 @@
 //!   into their rows. No sums are kept for the whole map. (The
 //!   [`IncrementalComposer`] keeps sums for every texel: it adds and
 //!   subtracts batches.)
+//! * **Parts, one thread each.** Composing from scratch, the rows of the
+//!   map (over all faces) are cut into parts with about as many samples
+//!   each ([`FastComposer::with_threads`], default [`DEFAULT_THREADS`]). A
+//!   part splats the samples within reach of its rows (some of them also
+//!   splatted by the neighbouring part) and resolves only its own rows, so
+//!   every texel gets the same contributions in the same order: the output
+//!   does not depend on the parts, bit for bit. The fill's small levels are
+//!   filled on one thread, its last two steps in parts again. The threads
+//!   are scoped to the call.
 //! * **Resolve.** As the reference: exact hits win, else `sum w u / sum w`.
 //!   Each resolved texel is written to the map, counted in the coverage and
 //!   seeds its parent in the fill's pyramid in the same step.
@@ -34,7 +43,7 @@
 //!   more than the splat). Seeds and directions are `Vec4` and the nearest
 //!   candidate is chosen with selects, not branches (which one wins is
 //!   unpredictable); the dot products are summed in `Vec3::dot`'s order,
-//!   as the choice must not depend on it (see [`dot4`]). Measured against the brute-force search (test
+//!   as the choice must not depend on it (see `dot4`). Measured against the brute-force search (test
 //!   `fast_fill_finds_the_nearest_sample`): most empty texels get the same
 //!   sample and the rest one within a few texel angles as near. A nearest fill
 //!   (rather than a mean of the block) keeps a bright sample from leaking into
