@@ -72,6 +72,18 @@ impl std::fmt::Debug for Estimator {
     }
 }
 
+/// Adds to `counts` the number of samples of each source in `samples`,
+/// one map update per run of samples from the same source (batches keep a
+/// source's samples together).
+pub(crate) fn count_per_source(samples: &[Sample], counts: &mut BTreeMap<SourceId, usize>) {
+    let mut rest = samples;
+    while let Some(first) = rest.first() {
+        let run = rest.iter().position(|s| s.source != first.source).unwrap_or(rest.len());
+        *counts.entry(first.source).or_insert(0) += run;
+        rest = &rest[run..];
+    }
+}
+
 impl Estimator {
     /// An estimator; `policy` must be valid ([`Policy::validate`]).
     #[must_use]
@@ -89,11 +101,8 @@ impl Estimator {
     pub fn estimate(&mut self, samples: &[Sample], now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
         let composition = self.composer.compose(samples, &self.policy.compose_params(), clock)?;
         let mut per_source = BTreeMap::new();
-        let mut oldest = i64::MAX;
-        for s in samples {
-            *per_source.entry(s.source).or_insert(0) += 1;
-            oldest = oldest.min(s.timestamp_ms);
-        }
+        count_per_source(samples, &mut per_source);
+        let oldest = samples.iter().map(|s| s.timestamp_ms).min().unwrap_or(i64::MAX);
         Ok(self.finish(composition, samples.len(), per_source, oldest, now_ms, clock))
     }
 
@@ -118,9 +127,7 @@ impl Estimator {
         for ((t, _), samples) in self.incremental.held() {
             oldest = oldest.min(t);
             used += samples.len();
-            for s in samples {
-                *per_source.entry(s.source).or_insert(0) += 1;
-            }
+            count_per_source(samples, &mut per_source);
         }
         Ok(self.finish(out, used, per_source, oldest, now_ms, clock))
     }

@@ -10,7 +10,9 @@
 //! * A material with roughness ≥ [`MATTE_ROUGHNESS`] is matte: its specular
 //!   lobe is as wide as the order-2 SH resolve, so SH irradiance is enough.
 //!   A scene of only matte materials gets **SH only**, fitted from the
-//!   samples directly ([`fit_sh_from_samples`]): no cubemap is composed.
+//!   samples directly by Voronoi quadrature ([`ShFitter`]): no cubemap is
+//!   composed. (The least-squares fit [`fit_sh_from_samples`] is kept for
+//!   comparison: it had higher error, docs/results.md.)
 //! * Otherwise the cubemap's face resolution is what the smoothest material
 //!   can show ([`crate::prefilter::face_res_for_roughness`]; 128 for a mirror).
 //! * Prefiltered GGX levels are made only for roughness values inside the
@@ -42,7 +44,7 @@ pub const MATTE_ROUGHNESS: f32 = 0.6;
 /// Roughness below which a material is a mirror (reads the cubemap directly).
 pub const MIRROR_ROUGHNESS: f32 = 0.05;
 /// Samples an SH-only plan keeps (the store's capacity).
-pub const SH_ONLY_CAPACITY: usize = 8000;
+pub const SH_ONLY_CAPACITY: usize = 4000;
 /// Importance samples a texel of a prefiltered level.
 pub const PREFILTER_SAMPLES: u32 = 256;
 
@@ -276,6 +278,171 @@ impl Plan {
     }
 }
 
+/// Face resolution of the direction grid on which [`ShFitter`] measures
+/// each sample's Voronoi cell (1.9° texels).
+pub const VORONOI_GRID_RES: usize = 48;
+
+/// SH from the samples directly by Voronoi quadrature, without a cubemap:
+///
+/// `L_k ≈ Σ_b Ω_b L̄_b Y_k(c_b)`, over bins `b` of samples: the samples that
+/// fall in one texel of a direction grid of [`VORONOI_GRID_RES`] (their
+/// reliability-weighted mean radiance `L̄_b`). `Ω_b` is the solid angle of
+/// the bin's Voronoi cell, the directions nearer to the bin's sample nearest
+/// its texel centre than to any other bin's, and `c_b` the cell's
+/// solid-angle-weighted centroid direction (the cell of a sample at the edge
+/// of what the views saw reaches far beyond it: its radiance stands for the
+/// whole cell, as the nearest fill of a composed map would). Cells are
+/// measured on the grid: each grid texel goes to the bin the fast
+/// composer's fill pyramid finds nearest (within about a texel of the
+/// nearest). Reuses its buffers.
+///
+/// Measured on the ten shared maps against composing a 128 px cubemap and
+/// projecting it (docs/results.md, scene-driven estimation): lower worst
+/// SH irradiance error on average, and on most maps.
+#[derive(Debug)]
+pub struct ShFitter {
+    /// Face resolution of the direction grid.
+    grid_res: usize,
+    /// Solid angle of texel `j * res + i` of any face of the grid.
+    solid_angle: Vec<f32>,
+    /// Nearest-bin search (and the grid's texel directions).
+    grid: crate::compose::fast::NearestGrid,
+    /// Per grid texel: its bin in `bins`, [`NO_BIN`] where no sample fell
+    /// (all [`NO_BIN`] between calls).
+    slot: Vec<u32>,
+    /// The bins, in the order found (a few thousand: kept dense, so a call
+    /// touches little memory).
+    bins: Vec<Bin>,
+}
+
+/// The samples that fell in one grid texel, and the texel's Voronoi cell.
+#[derive(Debug, Clone, Copy)]
+struct Bin {
+    /// The grid texel.
+    texel: u32,
+    /// Reliability-weighted radiance sum of its samples.
+    sum: glam::DVec3,
+    /// Their reliability sum.
+    weight: f64,
+    /// How near its seed, the sample nearest the texel's centre, is to that
+    /// centre: minus the squared distance on the face plane.
+    near: f32,
+    /// The seed's direction.
+    seed: Vec3,
+    /// Solid angle of the cell.
+    area: f64,
+    /// Solid-angle-weighted direction sum of the cell.
+    centroid: glam::DVec3,
+}
+
+/// No bin (in [`ShFitter::slot`]).
+const NO_BIN: u32 = u32::MAX;
+
+impl Default for ShFitter {
+    fn default() -> ShFitter {
+        ShFitter::with_grid(VORONOI_GRID_RES)
+    }
+}
+
+impl ShFitter {
+    /// A fitter on a grid of [`VORONOI_GRID_RES`], with no buffers yet.
+    #[must_use]
+    pub fn new() -> ShFitter {
+        ShFitter::default()
+    }
+
+    /// A fitter on a grid of faces of `grid_res` texels (clamped to 1 to
+    /// [`crate::compose::MAX_FACE_RES`]).
+    #[must_use]
+    pub fn with_grid(grid_res: usize) -> ShFitter {
+        ShFitter {
+            grid_res: grid_res.clamp(1, crate::compose::MAX_FACE_RES),
+            solid_angle: Vec::new(),
+            grid: crate::compose::fast::NearestGrid::default(),
+            slot: Vec::new(),
+            bins: Vec::new(),
+        }
+    }
+
+    /// Nine SH coefficients of radiance from `samples`; invalid samples are
+    /// skipped. `None` when no sample is valid.
+    pub fn fit(&mut self, samples: &[Sample]) -> Option<Sh9> {
+        let res = self.grid_res;
+        if self.solid_angle.len() != res * res {
+            self.solid_angle = CubeGeometry::new(res).solid_angle;
+        }
+        self.slot.resize(6 * res * res, NO_BIN);
+        self.bins.clear();
+        for s in samples.iter().filter(|s| sample_is_valid(s)) {
+            let Some((f, sc, tc)) = crate::cubemap::try_dir_to_face(s.dir) else { continue };
+            let (i, j) = crate::cubemap::face_texel(sc, tc, res);
+            let k = (f as usize * res + j) * res + i;
+            // Nearness to the texel's centre, on the face plane (monotone
+            // in the angle within a texel to a few percent; no table read).
+            let (ci, cj) = crate::cubemap::texel_centre_coords(i, j, res);
+            let near = -((sc - ci) * (sc - ci) + (tc - cj) * (tc - cj));
+            if self.slot[k] == NO_BIN {
+                self.slot[k] = self.bins.len() as u32;
+                self.bins.push(Bin {
+                    texel: k as u32,
+                    sum: glam::DVec3::ZERO,
+                    weight: 0.0,
+                    near: f32::NEG_INFINITY,
+                    seed: s.dir,
+                    area: 0.0,
+                    centroid: glam::DVec3::ZERO,
+                });
+            }
+            let bin = &mut self.bins[self.slot[k] as usize];
+            let r = f64::from(s.reliability);
+            bin.sum += s.radiance.as_dvec3() * r;
+            bin.weight += r;
+            if near > bin.near {
+                (bin.near, bin.seed) = (near, s.dir);
+            }
+        }
+        for b in &self.bins {
+            self.slot[b.texel as usize] = NO_BIN;
+        }
+        let bins = &mut self.bins;
+        let (owner, dirs) = self.grid.fill(res, bins.iter().enumerate().map(|(n, b)| (b.texel as usize, b.seed, n as u32)))?;
+        // Each grid texel's solid angle and direction to its bin's cell;
+        // neighbouring texels mostly share a bin, so runs are summed before
+        // they are stored.
+        let per_face = res * res;
+        let (mut run, mut o_sum, mut d_sum) = (owner[0], 0.0f64, glam::DVec3::ZERO);
+        for (face, face_dirs) in owner.chunks_exact(per_face).zip(dirs.chunks_exact(per_face)) {
+            for ((&b, d), &o) in face.iter().zip(face_dirs).zip(&self.solid_angle) {
+                if b != run {
+                    let bin = &mut bins[run as usize];
+                    bin.area += o_sum;
+                    bin.centroid += d_sum;
+                    (run, o_sum, d_sum) = (b, 0.0, glam::DVec3::ZERO);
+                }
+                let o = f64::from(o);
+                o_sum += o;
+                d_sum += d.truncate().as_dvec3() * o;
+            }
+        }
+        let bin = &mut bins[run as usize];
+        bin.area += o_sum;
+        bin.centroid += d_sum;
+        let mut acc = [glam::DVec3::ZERO; 9];
+        for b in bins.iter() {
+            let Some(dir) = b.centroid.try_normalize() else { continue };
+            if b.area == 0.0 || b.weight <= 0.0 {
+                continue;
+            }
+            let l = b.sum / b.weight * b.area;
+            let y = basis(dir.as_vec3());
+            for (a, yk) in acc.iter_mut().zip(y) {
+                *a += l * f64::from(yk);
+            }
+        }
+        Some(Sh9 { coeffs: acc.map(|v| v.as_vec3()) })
+    }
+}
+
 /// Regularised least-squares SH from the samples directly, without a cubemap:
 ///
 /// `argmin_c Σ_i w_i |L_i − Σ_k c_k Y_k(d_i)|² + λ Σ_k |c_k|²`, with
@@ -413,6 +580,8 @@ pub struct Planner {
     composer: Box<dyn Composer + Send>,
     /// Texel tables of the plan's resolution.
     geometry: Option<CubeGeometry>,
+    /// The SH fit of SH-only plans (its buffers are reused).
+    fitter: ShFitter,
 }
 
 impl std::fmt::Debug for Planner {
@@ -426,7 +595,7 @@ impl Planner {
     #[must_use]
     pub fn new(plan: Plan, kind: ComposerKind) -> Planner {
         let geometry = plan.outputs.cubemap_res.map(CubeGeometry::new);
-        Planner { plan, composer: kind.build(), geometry }
+        Planner { plan, composer: kind.build(), geometry, fitter: ShFitter::new() }
     }
 
     /// The plan.
@@ -456,7 +625,7 @@ impl Planner {
         let sh = if o.sh {
             match (&cubemap, &self.geometry) {
                 (Some(m), Some(g)) => Some(Sh9::project(&CubeView { map: m, geometry: g })),
-                _ => fit_sh_from_samples(samples),
+                _ => self.fitter.fit(samples),
             }
         } else {
             None
@@ -480,9 +649,7 @@ impl Planner {
         };
         times[3] = lap.lap_ms();
         let mut per_source = std::collections::BTreeMap::new();
-        for s in samples {
-            *per_source.entry(s.source).or_insert(0) += 1;
-        }
+        crate::estimate::count_per_source(samples, &mut per_source);
         let oldest_ms = samples.iter().map(|s| s.timestamp_ms).min();
         Ok(PlanEstimate { cubemap, sh, prefiltered, light, coverage, times_ms: times, samples_used: samples.len(), per_source, oldest_ms })
     }

@@ -10,6 +10,7 @@ use gleam_core::cubemap::{CubeGeometry, Cubemap};
 use gleam_core::geom::fibonacci_sphere;
 use gleam_core::glam::Vec3;
 use gleam_core::prefilter::{brute_force_prefilter, face_res_for_roughness, mip_chain, prefilter_level};
+use gleam_core::sampling::Sample;
 use gleam_core::scene::{fit_sh_from_samples, Plan, Planner, Scene};
 use gleam_core::sh::Sh9;
 use gleam_core::sphere::CubeView;
@@ -149,4 +150,89 @@ fn the_example_scenes_in_docs_parse_and_plan_as_documented() {
     assert_eq!(mirror.outputs.cubemap_res, Some(128));
     assert!(!mirror.outputs.sh && mirror.outputs.prefiltered.is_empty(), "a smooth metal: no SH, no levels");
     assert_eq!(mirror.policy.samples_per_list, 4000, "a mirror seen by one device");
+}
+
+/// Radiance with only bands 0 to 2, for the SH fits.
+fn band_limited(d: Vec3) -> Vec3 {
+    Vec3::new(1.0 + 0.5 * d.x + 0.2 * d.x * d.y, 0.8 + 0.3 * d.y, 0.6 - 0.2 * d.z + 0.1 * (3.0 * d.z * d.z - 1.0))
+}
+
+fn projection_of(f: impl Fn(Vec3) -> Vec3) -> Sh9 {
+    let geo = CubeGeometry::new(64);
+    let mut m = Cubemap::filled(64, Vec3::ZERO);
+    for (k, d) in geo.dirs.iter().enumerate() {
+        m.texels[k] = f(*d);
+    }
+    Sh9::project(&CubeView { map: &m, geometry: &geo })
+}
+
+#[test]
+fn voronoi_sh_fit_matches_the_projection() {
+    use gleam_core::scene::ShFitter;
+    // Evenly spread samples of a band-limited radiance, and of a constant:
+    // the Voronoi quadrature recovers the projection's irradiance.
+    let dirs = fibonacci_sphere(4000);
+    let mut fitter = ShFitter::new();
+    let s: Vec<_> = dirs.iter().map(|&d| sample(d, band_limited(d))).collect();
+    let fit = fitter.fit(&s).expect("fits");
+    let proj = projection_of(band_limited);
+    let mut worst = 0.0f32;
+    for n in fibonacci_sphere(200) {
+        let (a, b) = (fit.irradiance(n), proj.irradiance(n));
+        worst = worst.max(((a - b).abs() / b).max_element());
+    }
+    println!("band-limited radiance: worst relative irradiance difference {worst:.2e}");
+    assert!(worst < 2e-3, "{worst}");
+    // A constant: irradiance pi c in every direction (the cells' solid angles sum to 4 pi).
+    let c = Vec3::new(0.5, 2.0, 4.0);
+    let s: Vec<_> = dirs.iter().map(|&d| sample(d, c)).collect();
+    let fit = fitter.fit(&s).expect("fits");
+    for n in fibonacci_sphere(50) {
+        let e = fit.irradiance(n);
+        assert!(((e - c * std::f32::consts::PI).abs() / (c * std::f32::consts::PI)).max_element() < 2e-3, "at {n}: {e}");
+    }
+    // Nothing valid: no fit.
+    assert!(fitter.fit(&[]).is_none());
+    let bad = Sample { radiance: Vec3::splat(f32::NAN), ..sample(Vec3::Y, Vec3::ONE) };
+    assert!(fitter.fit(&[bad]).is_none());
+}
+
+#[test]
+fn voronoi_sh_fit_follows_a_rotation_and_a_bright_light() {
+    use gleam_core::scene::{light_from_sh, ShFitter};
+    // A bright direction over a dim room; the same samples rotated: the
+    // fitted irradiance rotates with them, and the light's direction is found.
+    let light = Vec3::new(0.3, 0.8, -0.52).normalize();
+    let f = |d: Vec3| Vec3::splat(0.2) + Vec3::new(30.0, 28.0, 25.0) * (40.0 * (d.dot(light) - 1.0)).exp();
+    let rot = gleam_core::glam::Quat::from_axis_angle(Vec3::new(1.0, 2.0, -0.5).normalize(), 1.1);
+    let dirs = fibonacci_sphere(3000);
+    let mut fitter = ShFitter::new();
+    let a = fitter.fit(&dirs.iter().map(|&d| sample(d, f(d))).collect::<Vec<_>>()).expect("fits");
+    let b = fitter.fit(&dirs.iter().map(|&d| sample(rot * d, f(d))).collect::<Vec<_>>()).expect("fits");
+    let mut worst = 0.0f32;
+    for n in fibonacci_sphere(200) {
+        let (ea, eb) = (a.irradiance(n), b.irradiance(rot * n));
+        worst = worst.max(((ea - eb).abs() / ea).max_element());
+    }
+    println!("rotated samples: worst relative irradiance difference {worst:.2e}");
+    assert!(worst < 0.02, "{worst}");
+    let found = light_from_sh(&a).expect("a light");
+    let angle = found.direction.dot(light).clamp(-1.0, 1.0).acos().to_degrees();
+    println!("light direction off by {angle:.2} degrees");
+    assert!(angle < 1.0, "{angle}");
+}
+
+#[test]
+fn voronoi_sh_fit_fills_what_no_sample_saw() {
+    use gleam_core::scene::ShFitter;
+    // Samples of the upper hemisphere only: the lower one takes the radiance
+    // of the nearest samples (the horizon), as a composed map's fill would.
+    let s: Vec<_> = fibonacci_sphere(3000).into_iter().filter(|d| d.y > 0.05).map(|d| sample(d, Vec3::splat(1.0 + d.y))).collect();
+    let fit = ShFitter::new().fit(&s).expect("fits");
+    for n in fibonacci_sphere(100) {
+        let e = fit.irradiance(n);
+        assert!(e.is_finite() && e.min_element() > 0.0, "at {n}: {e}");
+    }
+    // Looking down the irradiance is at least that of a uniform 1.0 horizon.
+    assert!(fit.irradiance(-Vec3::Y).x > 0.9 * std::f32::consts::PI, "{}", fit.irradiance(-Vec3::Y));
 }

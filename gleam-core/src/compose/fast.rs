@@ -106,6 +106,12 @@ struct Level {
     /// The direction of each texel's seed (the reached finest texel nearest
     /// to it found so far), `w = 0`; [`NO_SEED`] for none.
     seed: Vec<Vec4>,
+    /// For the texels on a face's edges, the texel of the next coarser
+    /// level (faces of `ceil(res / 2)`) just across that edge, on the
+    /// adjacent face: `[face][side][position along the edge]`, sides left
+    /// (`i = 0`), right, top (`j = 0`), bottom; [`NO_TEXEL`] for none. Empty
+    /// for a level with no coarser one.
+    seams: Vec<u32>,
 }
 
 /// A texel without a seed: its dot product with any texel direction
@@ -114,14 +120,41 @@ const NO_SEED: Vec4 = Vec4::new(0.0, 0.0, 0.0, -4.0);
 /// The score of [`NO_SEED`].
 const NO_SEED_SCORE: f32 = -4.0;
 
+/// No texel (in [`Level::seams`]).
+const NO_TEXEL: u32 = u32::MAX;
+
 impl Level {
     fn new(res: usize) -> Level {
         let n = 6 * res * res;
+        let mut seams = Vec::new();
+        if res > TOP_RES {
+            let cr = res.div_ceil(2);
+            let step = 2.0 / cr as f32;
+            seams = vec![NO_TEXEL; 6 * 4 * res];
+            for f in Face::ALL {
+                for side in 0..4 {
+                    for at in 0..res {
+                        let (i, j, ds, dt) = match side {
+                            0 => (0, at, -step, 0.0),
+                            1 => (res - 1, at, step, 0.0),
+                            2 => (at, 0, 0.0, -step),
+                            _ => (at, res - 1, 0.0, step),
+                        };
+                        let (sc, tc) = crate::cubemap::texel_centre_coords(i, j, res);
+                        if let Some((f2, s2, t2)) = crate::cubemap::try_dir_to_face(f.point(sc + ds, tc + dt)) {
+                            let (ci, cj) = crate::cubemap::face_texel(s2, t2, cr);
+                            seams[(f as usize * 4 + side) * res + at] = ((f2 as usize * cr + cj) * cr + ci) as u32;
+                        }
+                    }
+                }
+            }
+        }
         Level {
             res,
             dirs: CubeGeometry::new(res).dirs.iter().map(|d| d.extend(1.0)).collect(),
             value: vec![Vec4::ZERO; n],
             seed: vec![NO_SEED; n],
+            seams,
         }
     }
 }
@@ -509,12 +542,14 @@ struct RowsMut<'a> {
     seed: &'a mut [Vec4],
     /// Values of those rows.
     value: &'a mut [Vec4],
+    /// The level's seam table ([`Level::seams`]).
+    seams: &'a [u32],
 }
 
 /// `level`'s rows split for parts whose finest rows (faces of `res`) are
 /// split at `bounds` (`None` for each part without the level).
 fn level_parts<'a>(level: Option<&'a mut Level>, bounds: &[usize], res: usize) -> std::vec::IntoIter<Option<RowsMut<'a>>> {
-    let Some(Level { res: lr, dirs, value, seed }) = level else {
+    let Some(Level { res: lr, dirs, value, seed, seams }) = level else {
         return std::iter::repeat_with(|| None).take(bounds.len() - 1).collect::<Vec<_>>().into_iter();
     };
     let lb: Vec<usize> = bounds.iter().map(|&g| coarse_row(g, res, *lr)).collect();
@@ -522,7 +557,7 @@ fn level_parts<'a>(level: Option<&'a mut Level>, bounds: &[usize], res: usize) -
     let v = split_at_bounds(value, &lb, *lr);
     lb.windows(2)
         .zip(s.into_iter().zip(v))
-        .map(|(w, (seed, value))| Some(RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value }))
+        .map(|(w, (seed, value))| Some(RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value, seams }))
         .collect::<Vec<_>>()
         .into_iter()
 }
@@ -983,8 +1018,8 @@ fn pull_rows(fine_seed: &[Vec4], fine_value: &[Vec4], fg0: usize, fr: usize, out
 
 /// All rows of `level`.
 fn all_rows(level: &mut Level) -> RowsMut<'_> {
-    let Level { res, dirs, value, seed } = level;
-    RowsMut { res: *res, dirs, g0: 0, g1: 6 * *res, seed, value }
+    let Level { res, dirs, value, seed, seams } = level;
+    RowsMut { res: *res, dirs, g0: 0, g1: 6 * *res, seed, value, seams }
 }
 
 /// Each texel of `coarse` takes, of its children's seeds in `fine`, the one
@@ -993,64 +1028,53 @@ fn pull(fine: &Level, coarse: &mut Level) {
     pull_rows(&fine.seed, &fine.value, 0, fine.res, &mut all_rows(coarse));
 }
 
-/// For a texel on a face edge: the better of `(value, seed)` and the seeds of
-/// the coarse texels just across each edge it touches (on the adjacent faces),
-/// so that seeds cross seams at every level.
-#[allow(clippy::too_many_arguments)]
-fn across_seams(coarse: &Level, f: usize, i: usize, j: usize, fr: usize, d: Vec4, best: &mut f32, seed: &mut Vec4, value: &mut Vec4) {
-    let last = fr - 1;
-    let Some(face) = Face::from_index(f) else { return };
-    let step = 2.0 / coarse.res as f32;
-    let (sc, tc) = crate::cubemap::texel_centre_coords(i, j, fr);
-    let mut offsets = [(0.0f32, 0.0f32); 2];
-    let mut n = 0;
-    if i == 0 || i == last {
-        offsets[n] = (if i == 0 { -step } else { step }, 0.0);
-        n += 1;
-    }
-    if j == 0 || j == last {
-        offsets[n] = (0.0, if j == 0 { -step } else { step });
-        n += 1;
-    }
-    for &(ds, dt) in &offsets[..n] {
-        let beyond = face.point(sc + ds, tc + dt);
-        if let Some((f2, s2, t2)) = crate::cubemap::try_dir_to_face(beyond) {
-            let (ci, cj) = crate::cubemap::face_texel(s2, t2, coarse.res);
-            let k = (f2 as usize * coarse.res + cj) * coarse.res + ci;
-            consider(d, best, seed, value, coarse.seed[k], coarse.value[k]);
-        }
-    }
-}
-
 /// Every texel of the rows `fine` holds without a seed takes the nearest of
 /// the seeds of its parent and the parent's three neighbours on its side
 /// (clamped to the face) and, on a face edge, of the coarse texels across
 /// the edge.
 fn push_rows(fine: &mut RowsMut<'_>, coarse: &Level) {
-    let (fr, cr) = (fine.res, coarse.res);
+    let fr = fine.res;
     for g in fine.g0..fine.g1 {
         let (f, j) = (g / fr, g % fr);
-        let pj = (j / 2).min(cr - 1);
-        let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
-        let (prow, qrow) = ((f * cr + pj) * cr, (f * cr + qj) * cr);
-        let edge_row = j == 0 || j == fr - 1;
         let row = (g - fine.g0) * fr;
         for i in 0..fr {
             let k = row + i;
             if fine.seed[k].w == 0.0 {
                 continue;
             }
-            let d = fine.dirs[g * fr + i];
-            let pi = (i / 2).min(cr - 1);
-            let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
-            let (mut best, mut seed, mut value) = nearest_of_4(d, [prow + pi, prow + qi, qrow + pi, qrow + qi], coarse);
-            if edge_row || i == 0 || i == fr - 1 {
-                across_seams(coarse, f, i, j, fr, d, &mut best, &mut seed, &mut value);
-            }
+            let (seed, value) = seed_from_coarse(fine.dirs[g * fr + i], (f, i, j), fr, fine.seams, coarse);
             fine.seed[k] = seed;
             fine.value[k] = value;
         }
     }
+}
+
+/// For texel `(i, j)` of face `f` (faces of `fr`, direction `d`) without a
+/// seed: the nearest of the seeds of its parent in `coarse` and the
+/// parent's three neighbours on its side (clamped to the face) and, on a
+/// face edge, of the coarse texels across the edge (`seams`, the fine
+/// level's [`Level::seams`]). Returns the seed and its value.
+#[inline(always)]
+fn seed_from_coarse(d: Vec4, (f, i, j): (usize, usize, usize), fr: usize, seams: &[u32], coarse: &Level) -> (Vec4, Vec4) {
+    let cr = coarse.res;
+    let pj = (j / 2).min(cr - 1);
+    let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
+    let (prow, qrow) = ((f * cr + pj) * cr, (f * cr + qj) * cr);
+    let pi = (i / 2).min(cr - 1);
+    let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
+    let (mut best, mut seed, mut value) = nearest_of_4(d, [prow + pi, prow + qi, qrow + pi, qrow + qi], coarse);
+    if j == 0 || j == fr - 1 || i == 0 || i == fr - 1 {
+        // Seeds cross seams at every level: the coarse texels just across
+        // each edge this texel touches.
+        let sides = [(i == 0, 0, j), (i == fr - 1, 1, j), (j == 0, 2, i), (j == fr - 1, 3, i)];
+        for (on, side, at) in sides {
+            let c = if on { seams[(f * 4 + side) * fr + at] } else { NO_TEXEL };
+            if c != NO_TEXEL {
+                consider(d, &mut best, &mut seed, &mut value, coarse.seed[c as usize], coarse.value[c as usize]);
+            }
+        }
+    }
+    (seed, value)
 }
 
 /// The last step of the fill for one part: its rows of level 1 take their
@@ -1076,8 +1100,13 @@ impl FastComposer {
         if self.levels.is_empty() {
             // The finest level is the top: nearest fill directly.
             let n = texels.len();
-            let mut top =
-                Level { res, dirs: geo.dirs.iter().map(|d| d.extend(1.0)).collect(), value: vec![Vec4::ZERO; n], seed: vec![NO_SEED; n] };
+            let mut top = Level {
+                res,
+                dirs: geo.dirs.iter().map(|d| d.extend(1.0)).collect(),
+                value: vec![Vec4::ZERO; n],
+                seed: vec![NO_SEED; n],
+                seams: Vec::new(),
+            };
             for k in (0..n).filter(|&k| reached[k]) {
                 top.value[k] = texels[k].extend(0.0);
                 top.seed[k] = geo.dirs[k].extend(0.0);
@@ -1110,7 +1139,7 @@ impl FastComposer {
             bounds.iter().map(|&p| if p == 6 * l1_res { 6 * res } else { p / l1_res * res + 2 * (p % l1_res) }).collect();
         let l2 = rest.first();
         {
-            let Level { res: lr, dirs, value, seed } = &mut *l1;
+            let Level { res: lr, dirs, value, seed, seams } = &mut *l1;
             let s = split_at_bounds(seed, &bounds, *lr);
             let v = split_at_bounds(value, &bounds, *lr);
             let t = split_at_bounds(texels, &fine, res);
@@ -1119,7 +1148,7 @@ impl FastComposer {
             for ((((w, fw), (seed, value)), texels), reached) in
                 bounds.windows(2).zip(fine.windows(2)).zip(s.into_iter().zip(v)).zip(t).zip(r)
             {
-                jobs.push(FillJob { l1: RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value }, texels, reached, t0: fw[0] });
+                jobs.push(FillJob { l1: RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value, seams }, texels, reached, t0: fw[0] });
             }
             run_jobs(jobs, |mut job| {
                 if let Some(l2) = l2 {
@@ -1467,5 +1496,105 @@ impl IncrementalComposer {
             self.exact_acc[k] += v.as_dvec3().extend(1.0) * f64::from(r);
             self.exact_count[k] += if r < 0.0 { -1 } else { 1 };
         }
+    }
+}
+
+/// For each texel of a cube, a nearby seed among a set of directions: the
+/// fast composer's fill on its own, for quadrature weights
+/// ([`crate::scene::ShFitter`]). Keeps its pyramid between calls.
+#[derive(Debug, Default)]
+pub(crate) struct NearestGrid {
+    /// The finest level (index 0: its directions and seams only; its seeds
+    /// are the payloads) and the coarser ones up to the top.
+    levels: Vec<Level>,
+    /// Per finest texel, its seed's payload ([`NO_TEXEL`] before the fill).
+    payload: Vec<u32>,
+}
+
+impl NearestGrid {
+    /// Makes the levels for faces of `res` (kept while `res` stays the
+    /// same).
+    fn prepare(&mut self, res: usize) {
+        if self.levels.first().map(|l| l.res) != Some(res) {
+            self.levels.clear();
+            let mut r = res;
+            self.levels.push(Level::new(r));
+            while r > TOP_RES {
+                r = r.div_ceil(2);
+                self.levels.push(Level::new(r));
+            }
+        }
+    }
+
+    /// Seeds texels of faces of `res` with `seeds` (texel, unit direction,
+    /// payload below [`NO_TEXEL`]; at most one per texel: a later one
+    /// replaces it), fills every other texel from the nearest seed the
+    /// pyramid finds (within about a texel of the nearest, as
+    /// [`FastComposer`]'s fill), and returns each texel's payload and the
+    /// texels' directions (`w = 1`). `None` if there is no seed.
+    pub(crate) fn fill(&mut self, res: usize, seeds: impl Iterator<Item = (usize, Vec3, u32)>) -> Option<(&[u32], &[Vec4])> {
+        self.prepare(res);
+        self.payload.clear();
+        self.payload.resize(6 * res * res, NO_TEXEL);
+        let mut l1 = self.levels.get_mut(1);
+        if let Some(l1) = l1.as_deref_mut() {
+            l1.seed.fill(NO_SEED);
+        }
+        let mut top = Vec::new(); // the seeds, when the finest level is the top
+        let mut any = false;
+        for (k, d, payload) in seeds {
+            self.payload[k] = payload;
+            any = true;
+            let (s, v) = (d.extend(0.0), Vec4::splat(f32::from_bits(payload)));
+            // Level 1 is seeded here: each parent keeps the seed of its
+            // children nearest to its centre.
+            match l1.as_deref_mut() {
+                Some(l1) => {
+                    let (f, j, i) = (k / (res * res), (k / res) % res, k % res);
+                    let c = (f * l1.res + j / 2) * l1.res + i / 2;
+                    let centre = l1.dirs[c];
+                    let mut best = dot4(centre, l1.seed[c]);
+                    consider(centre, &mut best, &mut l1.seed[c], &mut l1.value[c], s, v);
+                }
+                None => top.push((k, s, v)),
+            }
+        }
+        if !any {
+            return None;
+        }
+        if self.levels.len() == 1 {
+            // The finest level is the top: nearest seed over all texels.
+            let mut l = Level { res, dirs: self.levels[0].dirs.clone(), ..Level::new(res) };
+            for (k, s, v) in top {
+                (l.seed[k], l.value[k]) = (s, v);
+            }
+            nearest_fill(&mut l);
+            for (p, v) in self.payload.iter_mut().zip(&l.value) {
+                *p = v.x.to_bits();
+            }
+            return Some((&self.payload, &self.levels[0].dirs));
+        }
+        let levels = &mut self.levels;
+        for l in 2..levels.len() {
+            let (lo, hi) = levels.split_at_mut(l);
+            pull(&lo[l - 1], &mut hi[0]);
+        }
+        if let Some(top) = levels.last_mut() {
+            nearest_fill(top);
+        }
+        for l in (1..levels.len() - 1).rev() {
+            let (lo, hi) = levels.split_at_mut(l + 1);
+            push_rows(&mut all_rows(&mut lo[l]), &hi[0]);
+        }
+        let (l0, l1) = (&levels[0], &levels[1]);
+        for (row, payload) in self.payload.chunks_exact_mut(res).enumerate() {
+            let (f, j) = (row / res, row % res);
+            for (i, p) in payload.iter_mut().enumerate() {
+                if *p == NO_TEXEL {
+                    *p = seed_from_coarse(l0.dirs[row * res + i], (f, i, j), res, &l0.seams, l1).1.x.to_bits();
+                }
+            }
+        }
+        Some((&self.payload, &levels[0].dirs))
     }
 }
