@@ -111,18 +111,20 @@ pub fn format_plan(plan: &Plan) -> String {
         "scene plan: {} samples a list, age {} ms, update every {} ms",
         plan.policy.samples_per_list, plan.policy.max_age_ms, plan.policy.update_interval_ms
     );
-    let _ = writeln!(
-        s,
-        "computed: {}{}{}{}",
-        if o.sh { "SH irradiance; " } else { "" },
-        o.cubemap_res.map_or(String::new(), |r| format!("cubemap at {r} px a face; ")),
-        if o.prefiltered.is_empty() {
-            String::new()
-        } else {
-            format!("GGX levels {:?}; ", o.prefiltered.iter().map(|l| l.0).collect::<Vec<_>>())
-        },
-        if o.dominant_light { "dominant light" } else { "" }
-    );
+    let mut computed = Vec::new();
+    if o.sh {
+        computed.push("SH irradiance".to_string());
+    }
+    if let Some(r) = o.cubemap_res {
+        computed.push(format!("cubemap at {r} px a face"));
+    }
+    if !o.prefiltered.is_empty() {
+        computed.push(format!("GGX levels {:?}", o.prefiltered.iter().map(|l| l.0).collect::<Vec<_>>()));
+    }
+    if o.dominant_light {
+        computed.push("dominant light".to_string());
+    }
+    let _ = writeln!(s, "computed: {}", computed.join("; "));
     for why in &plan.omitted {
         let _ = writeln!(s, "left out: {why}");
     }
