@@ -485,7 +485,9 @@ impl Composer for FastComposer {
 }
 
 /// Runs `f` on every job: the first on this thread and each other one on
-/// a thread of its own (scoped: all have finished on return).
+/// a thread of its own (scoped: all have finished on return). A job whose
+/// thread cannot be created (the system's limit) runs on this thread: the
+/// output is the same either way.
 fn run_jobs<J: Send>(jobs: Vec<J>, f: impl Fn(J) + Sync) {
     let mut jobs = jobs.into_iter();
     let Some(first) = jobs.next() else { return };
@@ -493,12 +495,29 @@ fn run_jobs<J: Send>(jobs: Vec<J>, f: impl Fn(J) + Sync) {
         f(first);
         return;
     }
+    // Each other job waits in a slot; its thread takes it, or this one does
+    // if the thread could not be created.
+    let slots: Vec<std::sync::Mutex<Option<J>>> = jobs.map(|j| std::sync::Mutex::new(Some(j))).collect();
+    let take = |slot: &std::sync::Mutex<Option<J>>| slot.lock().ok().and_then(|mut j| j.take());
     let f = &f;
     std::thread::scope(|s| {
-        for job in jobs {
-            s.spawn(move || f(job));
+        let mut unspawned = Vec::new();
+        for slot in &slots {
+            let spawned = std::thread::Builder::new().name("gleam-compose".into()).spawn_scoped(s, move || {
+                if let Some(job) = take(slot) {
+                    f(job);
+                }
+            });
+            if spawned.is_err() {
+                unspawned.push(slot);
+            }
         }
         f(first);
+        for slot in unspawned {
+            if let Some(job) = take(slot) {
+                f(job);
+            }
+        }
     });
 }
 
