@@ -440,3 +440,42 @@ fn fast_output_does_not_depend_on_threads() {
         }
     }
 }
+
+#[test]
+fn incremental_composition_in_parts_matches_one_thread() {
+    // At 32 px the incremental composer's fill runs in parts on two threads;
+    // its result must equal a one-thread composition from scratch of the
+    // same samples (up to the order of the f64 additions).
+    use gleam_core::compose::fast::IncrementalComposer;
+    use gleam_core::compose::Composition;
+    use gleam_core::store::{Batch, SampleStore, StoreConfig};
+    let params = ComposeParams { face_res: 32, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid };
+    let mut store = SampleStore::new(StoreConfig { max_age_ms: 1000, capacity: 10_000 });
+    // Sparse (most texels are filled, not reached), from three sources.
+    let dirs = fibonacci_sphere(300);
+    for src in 0..3u32 {
+        let samples: Vec<Sample> =
+            dirs.iter().skip(src as usize).step_by(3).map(|&d| Sample { source: src, timestamp_ms: 0, ..sample(d, smooth(d)) }).collect();
+        store.handle_batch(Batch { source: src, timestamp_ms: 0, samples }, 0).expect("fresh batch");
+    }
+    let mut inc = IncrementalComposer::new();
+    let mut out = Composition::empty();
+    let delta = inc.delta(&store, 0);
+    inc.apply(delta, &params, &mut NoClock, &mut out).expect("composes");
+    let mut live = Vec::new();
+    store.live_samples(0, &mut live);
+    let want = FastComposer::with_threads(1).compose(&live, &params, &mut NoClock).expect("composes");
+    assert_eq!(out.reached.iter().filter(|&&r| r).count(), want.reached.iter().filter(|&&r| r).count());
+    let reached = out.reached.iter().zip(&want.reached).filter(|(a, b)| a != b).count();
+    assert_eq!(reached, 0, "{reached} reached flags differ");
+    let holes = want.reached.iter().filter(|&&r| !r).count();
+    assert!(holes > want.reached.len() / 2, "the fill must matter: {holes} holes");
+    let worst = out
+        .cubemap
+        .texels
+        .iter()
+        .zip(&want.cubemap.texels)
+        .map(|(a, b)| (*a - *b).abs().max_element() / b.max_element().max(1e-3))
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "incremental in parts and one thread differ by {worst}");
+}
