@@ -6,7 +6,8 @@
 //! --bench compose` prints each time; docs/results.md quotes the ratios.
 //! Pass a filter to run a subset, e.g. `-- compose/fast/SV`.
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use criterion::measurement::WallTime;
+use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::clock::NoClock;
 use gleam_core::compose::fast::FastComposer;
@@ -40,6 +41,24 @@ fn samples_for(policy: &Policy, env: &EquirectMap) -> Vec<Sample> {
     out
 }
 
+/// Times `composer` on `samples` as benchmark `id` of `group`, reusing the
+/// output buffers between calls (a render loop's steady state).
+fn time_compose(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    id: String,
+    composer: &mut dyn Composer,
+    samples: &[Sample],
+    params: &ComposeParams,
+) {
+    let mut out = Composition::empty();
+    group.bench_function(id, |b| {
+        b.iter(|| {
+            composer.compose_into(black_box(samples), params, &mut NoClock, &mut out).expect("compose");
+            black_box(&out);
+        })
+    });
+}
+
 fn bench(c: &mut Criterion) {
     let env = room();
     let mut group = c.benchmark_group("compose");
@@ -49,19 +68,8 @@ fn bench(c: &mut Criterion) {
         let samples = samples_for(&policy, &env);
         let params = policy.compose_params();
         for kind in [ComposerKind::Fast, ComposerKind::Reference] {
-            // Steady state of a render loop: the output buffers are reused.
-            let mut composer = kind.build();
-            let mut out = Composition::empty();
-            group.bench_with_input(
-                BenchmarkId::new(kind.name(), format!("{name}/{}smp/{}px", samples.len(), policy.face_res)),
-                &samples,
-                |b, s| {
-                    b.iter(|| {
-                        composer.compose_into(black_box(s), &params, &mut NoClock, &mut out).expect("compose");
-                        black_box(&out);
-                    })
-                },
-            );
+            let id = format!("{}/{name}/{}smp/{}px", kind.name(), samples.len(), policy.face_res);
+            time_compose(&mut group, id, &mut *kind.build(), &samples, &params);
         }
     }
     group.finish();
@@ -75,14 +83,7 @@ fn bench(c: &mut Criterion) {
         let samples = samples_for(&policy, &env);
         for fill in [FillMode::Pyramid, FillMode::Local] {
             let params = ComposeParams { fill, ..policy.compose_params() };
-            let mut composer = ComposerKind::Fast.build();
-            let mut out = Composition::empty();
-            local.bench_function(format!("{name}/{fill:?}"), |b| {
-                b.iter(|| {
-                    composer.compose_into(black_box(&samples), &params, &mut NoClock, &mut out).expect("compose");
-                    black_box(&out);
-                })
-            });
+            time_compose(&mut local, format!("{name}/{fill:?}"), &mut *ComposerKind::Fast.build(), &samples, &params);
         }
     }
     local.finish();
@@ -97,14 +98,8 @@ fn bench(c: &mut Criterion) {
         let samples = samples_for(&policy, &env);
         let params = policy.compose_params();
         for n in [1, 2] {
-            let mut composer = FastComposer::with_threads(n);
-            let mut out = Composition::empty();
-            threads.bench_function(format!("{name}/{n} thread{}", if n == 1 { "" } else { "s" }), |b| {
-                b.iter(|| {
-                    composer.compose_into(black_box(&samples), &params, &mut NoClock, &mut out).expect("compose");
-                    black_box(&out);
-                })
-            });
+            let id = format!("{name}/{n} thread{}", if n == 1 { "" } else { "s" });
+            time_compose(&mut threads, id, &mut FastComposer::with_threads(n), &samples, &params);
         }
     }
     threads.finish();
@@ -119,14 +114,7 @@ fn bench(c: &mut Criterion) {
         let samples = samples_for(&policy, &env);
         let params = policy.compose_params();
         for (label, rule) in [("first-nearest (before)", NearestFill::FirstNearest), ("average-ties (now)", NearestFill::AverageTies)] {
-            let mut composer = ReferenceComposer::with_fill(rule);
-            let mut out = Composition::empty();
-            fill.bench_with_input(BenchmarkId::new(label, name), &samples, |b, s| {
-                b.iter(|| {
-                    composer.compose_into(black_box(s), &params, &mut NoClock, &mut out).expect("compose");
-                    black_box(&out);
-                })
-            });
+            time_compose(&mut fill, format!("{label}/{name}"), &mut ReferenceComposer::with_fill(rule), &samples, &params);
         }
     }
     fill.finish();

@@ -191,6 +191,13 @@ fn voronoi_sh_fit_matches_the_projection() {
         let e = fit.irradiance(n);
         assert!(((e - c * std::f32::consts::PI).abs() / (c * std::f32::consts::PI)).max_element() < 2e-3, "at {n}: {e}");
     }
+    // A grid of 8 px faces has no pyramid (its finest level is the top): the
+    // same holds there.
+    let fit = ShFitter::with_grid(8).fit(&s).expect("fits");
+    for n in fibonacci_sphere(50) {
+        let e = fit.irradiance(n);
+        assert!(((e - c * std::f32::consts::PI).abs() / (c * std::f32::consts::PI)).max_element() < 2e-2, "8 px grid, at {n}: {e}");
+    }
     // Nothing valid: no fit.
     assert!(fitter.fit(&[]).is_none());
     let bad = Sample { radiance: Vec3::splat(f32::NAN), ..sample(Vec3::Y, Vec3::ONE) };

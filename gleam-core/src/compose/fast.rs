@@ -223,13 +223,20 @@ impl FastComposer {
             return;
         }
         self.geometry = Some(CubeGeometry::new(res));
-        self.levels.clear();
-        let mut r = res;
-        while r > TOP_RES {
-            r = r.div_ceil(2);
-            self.levels.push(Level::new(r));
-        }
+        self.levels = if res > TOP_RES { pyramid(res.div_ceil(2)) } else { Vec::new() };
     }
+}
+
+/// The levels of a pyramid from faces of `res` up to the top (faces of
+/// [`TOP_RES`] or fewer), each half the previous (rounded up).
+fn pyramid(res: usize) -> Vec<Level> {
+    let mut levels = vec![Level::new(res)];
+    let mut r = res;
+    while r > TOP_RES {
+        r = r.div_ceil(2);
+        levels.push(Level::new(r));
+    }
+    levels
 }
 
 /// Where a splat's weighted contributions go.
@@ -1523,8 +1530,9 @@ impl IncrementalComposer {
 /// ([`crate::scene::ShFitter`]). Keeps its pyramid between calls.
 #[derive(Debug, Default)]
 pub(crate) struct NearestGrid {
-    /// The finest level (index 0: its directions and seams only; its seeds
-    /// are the payloads) and the coarser ones up to the top.
+    /// The finest level (index 0: its directions and seams; its seeds only
+    /// when it is the top, else the payloads stand for them) and the coarser
+    /// ones up to the top.
     levels: Vec<Level>,
     /// Per finest texel, its seed's payload ([`NO_TEXEL`] before the fill).
     payload: Vec<u32>,
@@ -1535,13 +1543,7 @@ impl NearestGrid {
     /// same).
     fn prepare(&mut self, res: usize) {
         if self.levels.first().map(|l| l.res) != Some(res) {
-            self.levels.clear();
-            let mut r = res;
-            self.levels.push(Level::new(r));
-            while r > TOP_RES {
-                r = r.div_ceil(2);
-                self.levels.push(Level::new(r));
-            }
+            self.levels = pyramid(res);
         }
     }
 
@@ -1555,40 +1557,31 @@ impl NearestGrid {
         self.prepare(res);
         self.payload.clear();
         self.payload.resize(6 * res * res, NO_TEXEL);
-        let mut l1 = self.levels.get_mut(1);
-        if let Some(l1) = l1.as_deref_mut() {
-            l1.seed.fill(NO_SEED);
-        }
-        let mut top = Vec::new(); // the seeds, when the finest level is the top
+        // Level 1 is seeded here, or level 0 when it is the top.
+        let seeded = usize::from(self.levels.len() > 1);
+        let sres = self.levels[seeded].res;
+        let level = &mut self.levels[seeded];
+        level.seed.fill(NO_SEED);
         let mut any = false;
         for (k, d, payload) in seeds {
             self.payload[k] = payload;
             any = true;
             let (s, v) = (d.extend(0.0), Vec4::splat(f32::from_bits(payload)));
-            // Level 1 is seeded here: each parent keeps the seed of its
-            // children nearest to its centre.
-            match l1.as_deref_mut() {
-                Some(l1) => {
-                    let (f, j, i) = (k / (res * res), (k / res) % res, k % res);
-                    let c = (f * l1.res + j / 2) * l1.res + i / 2;
-                    let centre = l1.dirs[c];
-                    let mut best = dot4(centre, l1.seed[c]);
-                    consider(centre, &mut best, &mut l1.seed[c], &mut l1.value[c], s, v);
-                }
-                None => top.push((k, s, v)),
-            }
+            // Each parent keeps the seed of its children nearest to its centre.
+            let (f, j, i) = (k / (res * res), (k / res) % res, k % res);
+            let c = (f * sres + (j >> seeded)) * sres + (i >> seeded);
+            let centre = level.dirs[c];
+            let mut best = dot4(centre, level.seed[c]);
+            consider(centre, &mut best, &mut level.seed[c], &mut level.value[c], s, v);
         }
         if !any {
             return None;
         }
-        if self.levels.len() == 1 {
+        if seeded == 0 {
             // The finest level is the top: nearest seed over all texels.
-            let mut l = Level { res, dirs: self.levels[0].dirs.clone(), ..Level::new(res) };
-            for (k, s, v) in top {
-                (l.seed[k], l.value[k]) = (s, v);
-            }
-            nearest_fill(&mut l);
-            for (p, v) in self.payload.iter_mut().zip(&l.value) {
+            let l0 = &mut self.levels[0];
+            nearest_fill(l0);
+            for (p, v) in self.payload.iter_mut().zip(&l0.value) {
                 *p = v.x.to_bits();
             }
             return Some((&self.payload, &self.levels[0].dirs));
