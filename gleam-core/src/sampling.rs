@@ -27,8 +27,10 @@ pub struct Sample {
     pub reliability: f32,
     /// Solid angle of the environment this sample stands for, steradians
     /// (its pixel's reflected footprint, scaled up when a budget thins the
-    /// pixels out). Composition splats a sample over about this much of the
-    /// sphere. Finite and positive.
+    /// pixels out). Composition weighs a sample by it where views overlap
+    /// (the sharpness weight, [`crate::compose::sharpness_weight`]); the
+    /// neighbourhood a sample reaches is the policy's radius. Finite and
+    /// positive.
     pub footprint_sr: f32,
     /// Capture time, milliseconds.
     pub timestamp_ms: i64,

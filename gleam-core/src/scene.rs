@@ -296,9 +296,10 @@ pub const VORONOI_GRID_RES: usize = 48;
 /// composer's fill pyramid finds nearest (within about a texel of the
 /// nearest). Reuses its buffers.
 ///
-/// Measured on the ten shared maps against composing a 128 px cubemap and
-/// projecting it (docs/results.md, scene-driven estimation): lower worst
-/// SH irradiance error on average, and on most maps.
+/// Measured on the ten shared maps, 8 arrangements of the devices each,
+/// against composing a 128 px cubemap and projecting it (docs/results.md,
+/// scene-driven estimation): the same mean worst SH irradiance error
+/// (lower on 5 of 10 maps), 9 to 16 times faster in one run.
 #[derive(Debug)]
 pub struct ShFitter {
     /// Face resolution of the direction grid.

@@ -149,6 +149,11 @@ enum Command {
         /// Only the scenes whose name contains this (all matte, mixed, mirror-like).
         #[arg(long)]
         only: Option<String>,
+        /// Turns of the room (about +Y, evenly over 90°) on which each error
+        /// is measured; the table gives their mean. One error from one
+        /// arrangement of the devices is mostly noise.
+        #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..=64))]
+        rotations: u16,
         /// Also write every figure as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -420,7 +425,7 @@ fn main() -> Result<()> {
                 std::fs::write(&p, serde_json::to_string_pretty(&all)?).with_context(|| format!("{}", p.display()))?;
             }
         }
-        Command::SceneBench { env, reps, only, json } => {
+        Command::SceneBench { env, reps, only, rotations, json } => {
             let (env, name) = match &env {
                 Some(p) => (gleam_peer::files::read_env_map(p)?.0, p.display().to_string()),
                 None => (
@@ -428,13 +433,16 @@ fn main() -> Result<()> {
                     gleam_peer::DEFAULT_ENV_NAME.to_string(),
                 ),
             };
-            let rows = gleam_sim::scenebench::run(&env, reps, only.as_deref())?;
-            println!("scene-driven plans on {name}, median of {reps} updates each");
-            println!("| scene | lighting | samples | plan ms | full ms | full + GGX ms | speed-up vs full | error | plan | full |");
-            println!("|---|---|---|---|---|---|---|---|---|---|");
+            let rows = gleam_sim::scenebench::run(&env, reps, usize::from(rotations), only.as_deref())?;
+            println!(
+                "scene-driven plans on {name}: times are medians of {reps} updates; errors are means over {rotations} turns of the room"
+            );
+            println!("| scene | lighting | samples | plan ms | full ms | full + GGX ms | speed-up vs full | error | plan | full | plan lower or equal |");
+            println!("|---|---|---|---|---|---|---|---|---|---|---|");
             for r in &rows {
+                let lower = r.plan_errors.iter().zip(&r.full_errors).filter(|(p, f)| p <= f).count();
                 println!(
-                    "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1}x | {} | {:.4} | {:.4} |",
+                    "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1}x | {} | {:.4} | {:.4} | {lower} of {} |",
                     r.scene,
                     if r.dynamic { "dynamic" } else { "static" },
                     r.samples,
@@ -444,7 +452,8 @@ fn main() -> Result<()> {
                     r.full_ms / r.plan_ms,
                     r.error_kind,
                     r.plan_error,
-                    r.full_error
+                    r.full_error,
+                    r.plan_errors.len()
                 );
             }
             for r in rows.iter().filter(|r| !r.dynamic) {

@@ -3,13 +3,20 @@
 //! scene: SH irradiance error for the matte scene, prefiltered-map error at
 //! the scene's roughness for the glossy one, full-map error for the mirror.
 //!
-//! Samples: 4 devices around the probe (the classroom viewpoints), each
-//! contributing its frames within the policy's age at 30 frames a second
-//! (at most 10 a device), sampled at the plan's budget; the plan keeps at
-//! most its store capacity (the newest), the full pipeline all of them. The full pipeline
-//! is what gleam does without a scene: compose a 128 px cubemap, project SH,
-//! find the dominant light, and (for the glossy scene's comparison) prefilter
-//! GGX levels every 0.1 from 0.1 to 1.0.
+//! Samples: 4 devices around the probe (the classroom viewpoints, 320x240
+//! frames, 4 x 4 rays a pixel), each contributing its frames within the
+//! policy's age at 30 frames a second (at most 10 a device), sampled at the
+//! plan's budget; the plan keeps at most its store capacity (the newest), the
+//! full pipeline all of them. The full pipeline is what gleam does without a
+//! scene: compose a 128 px cubemap, project SH, find the dominant light, and
+//! (for the glossy scene's comparison) prefilter GGX levels every 0.1 from
+//! 0.1 to 1.0.
+//!
+//! Times come from the room as given. Errors are measured on several turns
+//! of the room about +Y under the devices ([`turn_shifts`]), and their mean
+//! is reported: which of two estimates from one arrangement of samples is
+//! lower is mostly chance (a small bright light falls on a sample or between
+//! two), so one arrangement would decide nothing.
 
 use crate::classroom::viewpoint;
 use anyhow::Result;
@@ -69,10 +76,16 @@ pub struct Row {
     pub full_prefilter_ms: f64,
     /// Which error: "SH irradiance max rel", "GGX level log RMSE", "map log RMSE".
     pub error_kind: String,
-    /// Error of the plan.
+    /// Error of the plan: the mean over the turns of the room.
     pub plan_error: f64,
-    /// Error of the full pipeline.
+    /// Error of the full pipeline: the mean over the turns of the room.
     pub full_error: f64,
+    /// How far the room was turned about +Y for each error, degrees.
+    pub turn_degrees: Vec<f64>,
+    /// Error of the plan on each turn.
+    pub plan_errors: Vec<f64>,
+    /// Error of the full pipeline on each turn.
+    pub full_errors: Vec<f64>,
     /// What the plan left out.
     pub omitted: Vec<String>,
 }
@@ -82,12 +95,19 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// Rays a pixel side of the synthetic frames (4 x 4 a pixel, as
+/// `estimator-error`): a sensor integrates over its pixel, and 2 x 2 rays
+/// alias small bright lights (measured on the ten shared maps, 8 turns
+/// each: mean SH irradiance error 0.29 for the plan and 0.24 for the full
+/// pipeline with 2 x 2 rays, 0.10 and 0.09 with 8 x 8).
+const SUPERSAMPLE: u32 = 4;
+
 fn samples_for(env: &EquirectMap, policy: &Policy) -> Vec<Sample> {
     let frames = ((policy.max_age_ms as f64 / 33.3).ceil() as usize).clamp(1, 10);
     let mut views = Vec::new();
     for k in 0..4 {
         let vp = viewpoint(k, 4, (320, 240));
-        let cap = capture(env, &vp.meta(), &CaptureOptions { supersample: 2, ..CaptureOptions::default() });
+        let cap = capture(env, &vp.meta(), &CaptureOptions { supersample: SUPERSAMPLE, ..CaptureOptions::default() });
         let opts = policy.sampling(k as u32);
         if let Ok((s, _)) = sample_view(&cap.image, &cap.meta, &opts) {
             views.push(s);
@@ -130,12 +150,122 @@ fn level_log_rmse(a: &Cubemap, b: &Cubemap) -> f64 {
     (s / w).sqrt()
 }
 
-/// Runs the figures on `env`, `reps` timed repetitions each.
-/// Runs the scenes whose name contains `only` (all when `None`).
-pub fn run(env: &EquirectMap, reps: usize, only: Option<&str>) -> Result<Vec<Row>> {
+/// The map turned about +Y by `shift` whole columns (`360 * shift / width`
+/// degrees): the room turned under the devices, exactly (no resampling).
+#[must_use]
+pub fn turned(env: &EquirectMap, shift: usize) -> EquirectMap {
+    let w = env.width;
+    let mut out = env.clone();
+    if w == 0 {
+        return out;
+    }
+    for (src, dst) in env.pixels.chunks_exact(w).zip(out.pixels.chunks_exact_mut(w)) {
+        for (i, p) in src.iter().enumerate() {
+            dst[(i + shift) % w] = *p;
+        }
+    }
+    out
+}
+
+/// The column shifts of `rotations` turns of the room, evenly over the 90°
+/// that the four devices' symmetry leaves (0 first).
+#[must_use]
+pub fn turn_shifts(width: usize, rotations: usize) -> Vec<usize> {
+    let k = rotations.max(1);
+    (0..k).map(|r| (r * width) / (4 * k)).collect()
+}
+
+/// Both estimates of one scene on one turn of the room.
+struct Turn {
+    /// Error of the plan.
+    plan: f64,
+    /// Error of the full pipeline.
+    full: f64,
+}
+
+/// The error that matters for scene `name`, plan against full pipeline, on
+/// samples of `env` (one update each, untimed).
+fn errors(env: &EquirectMap, name: &str, plan: &Plan) -> Result<(&'static str, Turn)> {
     let truth = GroundTruth::new(env.clone(), COMPARISON_WIDTH)?;
-    let truth_cube = cube_of(env, 128);
-    let truth_chain = mip_chain(&truth_cube);
+    let mut samples = samples_for(env, &plan.policy);
+    // The full pipeline sees every sample the devices sent; the store holds
+    // at most `capacity` samples, the newest (the last added).
+    let full_samples = samples.clone();
+    if samples.len() > plan.policy.capacity {
+        samples.drain(..samples.len() - plan.policy.capacity);
+    }
+    let mut planner = Planner::new(plan.clone(), ComposerKind::Fast);
+    let mut full_policy = plan.policy;
+    full_policy.face_res = 128;
+    let mut full = Estimator::new(full_policy, ComposerKind::Fast);
+    let p = planner.estimate(&samples, &mut NoClock)?;
+    let f = full.estimate(&full_samples, 0, &mut NoClock)?;
+    Ok(match name {
+        "all matte" => (
+            "SH irradiance max rel",
+            Turn {
+                plan: p.sh.as_ref().map_or(f64::NAN, |sh| f64::from(truth.sh_irradiance_error(sh))),
+                full: f64::from(truth.sh_irradiance_error(&f.sh)),
+            },
+        ),
+        "mixed" => {
+            let truth_chain = mip_chain(&cube_of(env, 128));
+            let (r, res) = plan.outputs.prefiltered.first().copied().unwrap_or((0.3, 16));
+            let t_level = prefilter_level(&truth_chain, r, res, PREFILTER_SAMPLES);
+            let p_level = p.prefiltered.first().map(|l| l.1.clone());
+            let f_level = prefilter_level(&mip_chain(&f.composition.cubemap), r, res, PREFILTER_SAMPLES);
+            (
+                "GGX level log RMSE (roughness of the smoothest glossy level)",
+                Turn { plan: p_level.map_or(f64::NAN, |l| level_log_rmse(&l, &t_level)), full: level_log_rmse(&f_level, &t_level) },
+            )
+        }
+        _ => (
+            "map log RMSE",
+            Turn {
+                plan: p.cubemap.as_ref().map_or(f64::NAN, |c| f64::from(truth.evaluate_cubemap(c).log_rmse)),
+                full: f64::from(truth.evaluate_cubemap(&f.composition.cubemap).log_rmse),
+            },
+        ),
+    })
+}
+
+/// Median update times of the plan, the full pipeline and the full pipeline
+/// with GGX levels 0.1 to 1.0, over `reps` updates on samples of `env`.
+fn times(env: &EquirectMap, plan: &Plan, reps: usize) -> Result<(f64, f64, f64, usize)> {
+    let mut samples = samples_for(env, &plan.policy);
+    let full_samples = samples.clone();
+    if samples.len() > plan.policy.capacity {
+        samples.drain(..samples.len() - plan.policy.capacity);
+    }
+    let mut planner = Planner::new(plan.clone(), ComposerKind::Fast);
+    let mut full_policy = plan.policy;
+    full_policy.face_res = 128;
+    let mut full = Estimator::new(full_policy, ComposerKind::Fast);
+    let (mut tp, mut tf, mut tfp) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        std::hint::black_box(planner.estimate(&samples, &mut NoClock)?);
+        tp.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        let f = full.estimate(&full_samples, 0, &mut NoClock)?;
+        tf.push(t.elapsed().as_secs_f64() * 1e3);
+        let chain = mip_chain(&f.composition.cubemap);
+        for r in 1..=10 {
+            let r = r as f32 / 10.0;
+            std::hint::black_box(prefilter_level(&chain, r, 16, PREFILTER_SAMPLES));
+        }
+        tfp.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok((median(tp), median(tf), median(tfp), samples.len()))
+}
+
+/// Runs the figures on `env`: times over `reps` updates (the room as
+/// given), errors on each of `rotations` turns of the room (see
+/// [`turn_shifts`]; their mean is reported, and each is kept). Runs the
+/// scenes whose name contains `only` (all when `None`).
+pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>) -> Result<Vec<Row>> {
+    let shifts = turn_shifts(env.width, rotations);
+    let turns: Vec<EquirectMap> = shifts.iter().map(|&s| turned(env, s)).collect();
     let mut rows = Vec::new();
     for dynamic in [false, true] {
         for (name, scene) in scenes(dynamic) {
@@ -143,73 +273,63 @@ pub fn run(env: &EquirectMap, reps: usize, only: Option<&str>) -> Result<Vec<Row
                 continue;
             }
             let plan = Plan::for_scene(&scene);
-            let mut samples = samples_for(env, &plan.policy);
-            // The store holds at most `capacity` samples, the newest (the last added).
-            if samples.len() > plan.policy.capacity {
-                samples.drain(..samples.len() - plan.policy.capacity);
+            let (plan_ms, full_ms, full_prefilter_ms, samples) = times(env, &plan, reps)?;
+            let mut kind = "";
+            let (mut plan_errors, mut full_errors) = (Vec::new(), Vec::new());
+            for t in &turns {
+                let (k, e) = errors(t, name, &plan)?;
+                kind = k;
+                plan_errors.push(e.plan);
+                full_errors.push(e.full);
             }
-            let mut planner = Planner::new(plan.clone(), ComposerKind::Fast);
-            let mut full_policy = plan.policy;
-            full_policy.face_res = 128;
-            // The full pipeline sees every sample the devices sent.
-            let full_samples = samples_for(env, &plan.policy);
-            let mut full = Estimator::new(full_policy, ComposerKind::Fast);
-            let (mut tp, mut tf, mut tfp) = (Vec::new(), Vec::new(), Vec::new());
-            let mut last_plan = None;
-            let mut last_full = None;
-            for _ in 0..reps.max(1) {
-                let t = Instant::now();
-                let e = planner.estimate(&samples, &mut NoClock)?;
-                tp.push(t.elapsed().as_secs_f64() * 1e3);
-                last_plan = Some(e);
-                let t = Instant::now();
-                let f = full.estimate(&full_samples, 0, &mut NoClock)?;
-                tf.push(t.elapsed().as_secs_f64() * 1e3);
-                let chain = mip_chain(&f.composition.cubemap);
-                for r in 1..=10 {
-                    let r = r as f32 / 10.0;
-                    std::hint::black_box(prefilter_level(&chain, r, 16, PREFILTER_SAMPLES));
-                }
-                tfp.push(t.elapsed().as_secs_f64() * 1e3);
-                last_full = Some(f);
-            }
-            let (Some(p), Some(f)) = (last_plan, last_full) else { continue };
-            let (kind, pe, fe) = match name {
-                "all matte" => (
-                    "SH irradiance max rel",
-                    p.sh.as_ref().map_or(f64::NAN, |sh| f64::from(truth.sh_irradiance_error(sh))),
-                    f64::from(truth.sh_irradiance_error(&f.sh)),
-                ),
-                "mixed" => {
-                    let (r, res) = plan.outputs.prefiltered.first().copied().unwrap_or((0.3, 16));
-                    let t_level = prefilter_level(&truth_chain, r, res, PREFILTER_SAMPLES);
-                    let p_level = p.prefiltered.first().map(|l| l.1.clone());
-                    let f_level = prefilter_level(&mip_chain(&f.composition.cubemap), r, res, PREFILTER_SAMPLES);
-                    (
-                        "GGX level log RMSE (roughness of the smoothest glossy level)",
-                        p_level.map_or(f64::NAN, |l| level_log_rmse(&l, &t_level)),
-                        level_log_rmse(&f_level, &t_level),
-                    )
-                }
-                _ => (
-                    "map log RMSE",
-                    p.cubemap.as_ref().map_or(f64::NAN, |c| f64::from(truth.evaluate_cubemap(c).log_rmse)),
-                    f64::from(truth.evaluate_cubemap(&f.composition.cubemap).log_rmse),
-                ),
-            };
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
             rows.push(Row {
                 scene: name.into(),
                 dynamic,
-                samples: samples.len(),
-                plan_ms: median(tp),
-                full_ms: median(tf),
-                full_prefilter_ms: median(tfp),
+                samples,
+                plan_ms,
+                full_ms,
+                full_prefilter_ms,
                 error_kind: kind.into(),
-                plan_error: pe,
-                full_error: fe,
+                plan_error: mean(&plan_errors),
+                full_error: mean(&full_errors),
+                turn_degrees: shifts.iter().map(|&s| 360.0 * s as f64 / env.width.max(1) as f64).collect(),
+                plan_errors,
+                full_errors,
                 omitted: plan.omitted.clone(),
             });
         }
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{turn_shifts, turned};
+    use gleam_core::glam::Vec3;
+    use gleam_core::sphere::EquirectMap;
+
+    #[test]
+    fn a_quarter_turn_moves_each_direction_by_90_degrees_about_y() {
+        // A map that tells directions apart: its value is the direction.
+        let env = EquirectMap::from_fn(64, 32, |d| d + Vec3::splat(2.0));
+        let quarter = turned(&env, 16);
+        for d in [Vec3::new(1.0, 0.2, 0.1), Vec3::new(-0.3, -0.5, 0.8), Vec3::new(0.1, 0.9, -0.4)] {
+            let d = d.normalize();
+            // Turning the room by +90° about +Y (u grows by 1/4) takes what
+            // was at `d` to `R d`, R the rotation that takes -Z to +X.
+            let r = Vec3::new(-d.z, d.y, d.x);
+            let diff = (quarter.sample(r) - env.sample(d)).abs().max_element();
+            assert!(diff < 1e-3, "{d} -> {r}: {diff}");
+        }
+        assert_eq!(turned(&env, 64).pixels, env.pixels);
+        assert_eq!(turned(&quarter, 48).pixels, env.pixels);
+    }
+
+    #[test]
+    fn turns_cover_a_quarter_circle_from_zero() {
+        assert_eq!(turn_shifts(512, 8), vec![0, 16, 32, 48, 64, 80, 96, 112]);
+        assert_eq!(turn_shifts(512, 1), vec![0]);
+        assert_eq!(turn_shifts(512, 0), vec![0]);
+    }
 }
