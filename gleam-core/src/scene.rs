@@ -13,8 +13,10 @@
 //!   samples directly by Voronoi quadrature ([`ShFitter`]): no cubemap is
 //!   composed. (The least-squares fit [`fit_sh_from_samples`] is kept for
 //!   comparison: it had higher error, docs/results.md.)
-//! * Otherwise the cubemap's face resolution is what the smoothest material
-//!   can show ([`crate::prefilter::face_res_for_roughness`]; 128 for a mirror).
+//! * Otherwise the cubemap's face resolution is twice what the smoothest
+//!   material's lobe needs ([`SOURCE_OVERSAMPLE`] times
+//!   [`crate::prefilter::face_res_for_roughness`], at most 128; 128 for a
+//!   mirror): the prefiltered levels are made from it.
 //! * Prefiltered GGX levels are made only for roughness values inside the
 //!   scene's glossy ranges (between [`MIRROR_ROUGHNESS`] and the matte
 //!   threshold), every 0.1; a mirror reads the cubemap itself.
@@ -45,6 +47,14 @@ pub const MATTE_ROUGHNESS: f32 = 0.6;
 pub const MIRROR_ROUGHNESS: f32 = 0.05;
 /// Samples an SH-only plan keeps (the store's capacity).
 pub const SH_ONLY_CAPACITY: usize = 4000;
+/// How many times the resolution its smoothest lobe needs
+/// ([`face_res_for_roughness`]) the cubemap of a glossy scene gets: the
+/// source of the prefiltered levels. Measured (docs/results.md, mixed scene,
+/// roughness 0.3, 4 maps × 8 arrangements): from a 32 px source (1×) the
+/// level's log error was 6 to 15 % above prefiltering a 128 px map on three
+/// maps; from 64 px (2×) it was below it on all four, at the same time per
+/// update (the GGX levels dominate).
+pub const SOURCE_OVERSAMPLE: usize = 2;
 /// Importance samples a texel of a prefiltered level.
 pub const PREFILTER_SAMPLES: u32 = 256;
 
@@ -199,9 +209,11 @@ impl Plan {
             ));
             None
         } else {
-            let res = face_res_for_roughness(smooth, crate::compose::MAX_FACE_RES.min(128));
+            let res = (SOURCE_OVERSAMPLE * face_res_for_roughness(smooth, 128)).min(crate::compose::MAX_FACE_RES.min(128));
             if res < 128 {
-                omitted.push(format!("face resolution above {res}: the smoothest material (roughness {smooth:.2}) cannot show it"));
+                omitted.push(format!(
+                    "face resolution above {res}: the smoothest material (roughness {smooth:.2}) cannot show it (twice what its lobe needs)"
+                ));
             }
             Some(res)
         };

@@ -40,7 +40,10 @@ fn a_mixed_scene_plans_the_resolution_and_levels_it_needs() {
         r#"{"materials": [{"name": "plaster", "roughness": 0.9}, {"name": "brushed steel", "roughness": [0.3, 0.5], "metalness": 1}], "lighting": "static", "dominant_light": true}"#,
     );
     let p = Plan::for_scene(&s);
-    assert_eq!(p.outputs.cubemap_res, Some(face_res_for_roughness(0.3, 128)));
+    // Roughness 0.3: alpha 0.09, the lobe needs pi / (1.3 alpha) = 26.9 ->
+    // 32 px faces; the source of the levels gets twice that.
+    assert_eq!(face_res_for_roughness(0.3, 128), 32);
+    assert_eq!(p.outputs.cubemap_res, Some(64));
     assert!(p.outputs.cubemap_res.is_some_and(|r| r < 128), "no resolution beyond what roughness 0.3 shows");
     let levels: Vec<f32> = p.outputs.prefiltered.iter().map(|l| l.0).collect();
     assert_eq!(levels, vec![0.3, 0.4, 0.5], "levels only inside the scene's glossy range");
