@@ -209,7 +209,8 @@ impl Plan {
             ));
             None
         } else {
-            let res = (SOURCE_OVERSAMPLE * face_res_for_roughness(smooth, 128)).min(crate::compose::MAX_FACE_RES.min(128));
+            let full_res = crate::compose::MAX_FACE_RES.min(128);
+            let res = (SOURCE_OVERSAMPLE * face_res_for_roughness(smooth, full_res)).min(full_res);
             if res < 128 {
                 omitted.push(format!(
                     "face resolution above {res}: the smoothest material (roughness {smooth:.2}) cannot show it (twice what its lobe needs)"

@@ -183,23 +183,41 @@ struct Turn {
     full: f64,
 }
 
-/// The error that matters for scene `name`, plan against full pipeline, on
-/// samples of `env` (one update each, untimed).
-fn errors(env: &EquirectMap, name: &str, plan: &Plan) -> Result<(&'static str, Turn)> {
-    let truth = GroundTruth::new(env.clone(), COMPARISON_WIDTH)?;
-    let mut samples = samples_for(env, &plan.policy);
-    // The full pipeline sees every sample the devices sent; the store holds
-    // at most `capacity` samples, the newest (the last added).
-    let full_samples = samples.clone();
-    if samples.len() > plan.policy.capacity {
-        samples.drain(..samples.len() - plan.policy.capacity);
+/// One room's samples and both pipelines, set up for a plan.
+struct Rig {
+    /// What the plan's store holds: at most `capacity` samples, the newest
+    /// (the last added).
+    samples: Vec<Sample>,
+    /// Every sample the devices sent (the full pipeline sees them all).
+    full_samples: Vec<Sample>,
+    /// The scene-driven plan.
+    planner: Planner,
+    /// The full pipeline: the plan's policy at 128 px.
+    full: Estimator,
+}
+
+impl Rig {
+    /// Samples of `env` under `plan`, and both pipelines.
+    fn new(env: &EquirectMap, plan: &Plan) -> Rig {
+        let full_samples = samples_for(env, &plan.policy);
+        let samples = full_samples[full_samples.len().saturating_sub(plan.policy.capacity)..].to_vec();
+        let mut full_policy = plan.policy;
+        full_policy.face_res = 128;
+        Rig {
+            samples,
+            full_samples,
+            planner: Planner::new(plan.clone(), ComposerKind::Fast),
+            full: Estimator::new(full_policy, ComposerKind::Fast),
+        }
     }
-    let mut planner = Planner::new(plan.clone(), ComposerKind::Fast);
-    let mut full_policy = plan.policy;
-    full_policy.face_res = 128;
-    let mut full = Estimator::new(full_policy, ComposerKind::Fast);
-    let p = planner.estimate(&samples, &mut NoClock)?;
-    let f = full.estimate(&full_samples, 0, &mut NoClock)?;
+}
+
+/// The error that matters for scene `name`, plan against full pipeline, on
+/// `rig`'s samples of `env` (one update each, untimed).
+fn errors(env: &EquirectMap, rig: &mut Rig, name: &str, plan: &Plan) -> Result<(&'static str, Turn)> {
+    let truth = GroundTruth::new(env.clone(), COMPARISON_WIDTH)?;
+    let p = rig.planner.estimate(&rig.samples, &mut NoClock)?;
+    let f = rig.full.estimate(&rig.full_samples, 0, &mut NoClock)?;
     Ok(match name {
         "all matte" => (
             "SH irradiance max rel",
@@ -230,24 +248,16 @@ fn errors(env: &EquirectMap, name: &str, plan: &Plan) -> Result<(&'static str, T
 }
 
 /// Median update times of the plan, the full pipeline and the full pipeline
-/// with GGX levels 0.1 to 1.0, over `reps` updates on samples of `env`.
-fn times(env: &EquirectMap, plan: &Plan, reps: usize) -> Result<(f64, f64, f64, usize)> {
-    let mut samples = samples_for(env, &plan.policy);
-    let full_samples = samples.clone();
-    if samples.len() > plan.policy.capacity {
-        samples.drain(..samples.len() - plan.policy.capacity);
-    }
-    let mut planner = Planner::new(plan.clone(), ComposerKind::Fast);
-    let mut full_policy = plan.policy;
-    full_policy.face_res = 128;
-    let mut full = Estimator::new(full_policy, ComposerKind::Fast);
+/// with GGX levels 0.1 to 1.0, over `reps` updates on `rig`'s samples.
+fn times(rig: &mut Rig, reps: usize) -> Result<(f64, f64, f64)> {
+    let Rig { samples, full_samples, planner, full } = rig;
     let (mut tp, mut tf, mut tfp) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..reps.max(1) {
         let t = Instant::now();
-        std::hint::black_box(planner.estimate(&samples, &mut NoClock)?);
+        std::hint::black_box(planner.estimate(samples, &mut NoClock)?);
         tp.push(t.elapsed().as_secs_f64() * 1e3);
         let t = Instant::now();
-        let f = full.estimate(&full_samples, 0, &mut NoClock)?;
+        let f = full.estimate(full_samples, 0, &mut NoClock)?;
         tf.push(t.elapsed().as_secs_f64() * 1e3);
         let chain = mip_chain(&f.composition.cubemap);
         for r in 1..=10 {
@@ -256,7 +266,7 @@ fn times(env: &EquirectMap, plan: &Plan, reps: usize) -> Result<(f64, f64, f64, 
         }
         tfp.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    Ok((median(tp), median(tf), median(tfp), samples.len()))
+    Ok((median(tp), median(tf), median(tfp)))
 }
 
 /// Runs the figures on `env`: times over `reps` updates (the room as
@@ -265,7 +275,8 @@ fn times(env: &EquirectMap, plan: &Plan, reps: usize) -> Result<(f64, f64, f64, 
 /// scenes whose name contains `only` (all when `None`).
 pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>) -> Result<Vec<Row>> {
     let shifts = turn_shifts(env.width, rotations);
-    let turns: Vec<EquirectMap> = shifts.iter().map(|&s| turned(env, s)).collect();
+    // Turn 0 is the room as given: it is timed, and its rig is reused.
+    let turns: Vec<EquirectMap> = shifts.iter().skip(1).map(|&s| turned(env, s)).collect();
     let mut rows = Vec::new();
     for dynamic in [false, true] {
         for (name, scene) in scenes(dynamic) {
@@ -273,12 +284,13 @@ pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>)
                 continue;
             }
             let plan = Plan::for_scene(&scene);
-            let (plan_ms, full_ms, full_prefilter_ms, samples) = times(env, &plan, reps)?;
-            let mut kind = "";
-            let (mut plan_errors, mut full_errors) = (Vec::new(), Vec::new());
+            let mut rig = Rig::new(env, &plan);
+            let (plan_ms, full_ms, full_prefilter_ms) = times(&mut rig, reps)?;
+            let samples = rig.samples.len();
+            let (kind, e) = errors(env, &mut rig, name, &plan)?;
+            let (mut plan_errors, mut full_errors) = (vec![e.plan], vec![e.full]);
             for t in &turns {
-                let (k, e) = errors(t, name, &plan)?;
-                kind = k;
+                let (_, e) = errors(t, &mut Rig::new(t, &plan), name, &plan)?;
                 plan_errors.push(e.plan);
                 full_errors.push(e.full);
             }
