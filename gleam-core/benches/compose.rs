@@ -174,8 +174,10 @@ fn bench(c: &mut Criterion) {
     }
 
     // The SH stage of an estimate at the SV resolution (128 px faces): the
-    // projection it always did, beside the conditioning report added by the
-    // numerics suite (observed Gram matrix on 16x16 texels a face + Jacobi).
+    // plain projection and light (one call per texel through `SphereMap`,
+    // the baselines) beside the cubemap versions that estimates use, and the
+    // conditioning report added by the numerics suite (observed Gram matrix
+    // on 16x16 texels a face + Jacobi).
     let policy = Policy::preset("SV").expect("preset");
     let samples = samples_for(&policy, &env);
     let mut composer = ComposerKind::Fast.build();
@@ -183,9 +185,11 @@ fn bench(c: &mut Criterion) {
     let geo = gleam_core::cubemap::CubeGeometry::new(policy.face_res);
     let mut sh = c.benchmark_group("sh-stage");
     sh.sample_size(20);
-    sh.bench_function("sh-projection (baseline)", |b| {
-        b.iter(|| black_box(gleam_core::sh::Sh9::project(&gleam_core::sphere::CubeView { map: &comp.cubemap, geometry: &geo })))
-    });
+    let view = gleam_core::sphere::CubeView { map: &comp.cubemap, geometry: &geo };
+    sh.bench_function("sh-projection (baseline)", |b| b.iter(|| black_box(gleam_core::sh::Sh9::project(black_box(&view)))));
+    sh.bench_function("sh-projection-cube", |b| b.iter(|| black_box(gleam_core::sh::Sh9::project_cube(black_box(&view)))));
+    sh.bench_function("light (baseline)", |b| b.iter(|| black_box(gleam_core::light::dominant_light(black_box(&view)))));
+    sh.bench_function("light-cube", |b| b.iter(|| black_box(gleam_core::light::dominant_light_cube(black_box(&view)))));
     sh.bench_function("sh-conditioning", |b| b.iter(|| black_box(gleam_core::estimate::sh_conditioning(&geo, &comp.reached))));
     sh.finish();
 }

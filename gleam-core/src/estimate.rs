@@ -5,7 +5,7 @@ use crate::clock::{Clock, Lap, StageTimes};
 use crate::compose::fast::{Delta, IncrementalComposer};
 use crate::compose::{ComposeError, Composer, ComposerKind, Composition};
 use crate::cubemap::CubeGeometry;
-use crate::light::{dominant_light, DominantLight};
+use crate::light::{dominant_light_cube, DominantLight};
 use crate::policy::Policy;
 use crate::sampling::{Sample, SourceId};
 use crate::sh::Sh9;
@@ -144,9 +144,9 @@ impl Estimator {
     ) -> Estimate {
         let mut lap = Lap::start(clock);
         let view = CubeView { map: &composition.cubemap, geometry: &self.geometry };
-        let sh = Sh9::project(&view);
+        let sh = Sh9::project_cube(&view);
         let sh_ms = lap.lap_ms();
-        let light = dominant_light(&view);
+        let light = dominant_light_cube(&view);
         let light_ms = lap.lap_ms();
         let (sh_condition, sh_min_eigenvalue) = sh_conditioning(&self.geometry, &composition.reached);
         let mut times = composition.times;

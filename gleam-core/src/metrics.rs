@@ -131,7 +131,7 @@ impl GroundTruth {
     pub fn evaluate_cubemap(&self, est: &Cubemap) -> ErrorMetrics {
         let geo = CubeGeometry::new(est.res);
         let view = CubeView { map: est, geometry: &geo };
-        self.evaluate_parts(&self.reduce_cubemap(est), &Sh9::project(&view), dominant_light(&view))
+        self.evaluate_parts(&self.reduce_cubemap(est), &Sh9::project_cube(&view), crate::light::dominant_light_cube(&view))
     }
 
     /// Errors of an estimate whose SH and dominant light are already known

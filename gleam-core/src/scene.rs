@@ -31,7 +31,7 @@
 use crate::clock::{Clock, Lap};
 use crate::compose::{ComposeError, Composer, ComposerKind};
 use crate::cubemap::{CubeGeometry, Cubemap};
-use crate::light::{dominant_light, DominantLight};
+use crate::light::{dominant_light_cube, DominantLight};
 use crate::policy::Policy;
 use crate::prefilter::{face_res_for_roughness, mip_chain, prefilter_level};
 use crate::sampling::Sample;
@@ -638,7 +638,7 @@ impl Planner {
         times[0] = lap.lap_ms();
         let sh = if o.sh {
             match (&cubemap, &self.geometry) {
-                (Some(m), Some(g)) => Some(Sh9::project(&CubeView { map: m, geometry: g })),
+                (Some(m), Some(g)) => Some(Sh9::project_cube(&CubeView { map: m, geometry: g })),
                 _ => self.fitter.fit(samples),
             }
         } else {
@@ -655,7 +655,7 @@ impl Planner {
         times[2] = lap.lap_ms();
         let light = if o.dominant_light {
             match (&cubemap, &self.geometry) {
-                (Some(m), Some(g)) => dominant_light(&CubeView { map: m, geometry: g }),
+                (Some(m), Some(g)) => dominant_light_cube(&CubeView { map: m, geometry: g }),
                 _ => sh.as_ref().and_then(light_from_sh),
             }
         } else {

@@ -28,8 +28,8 @@
 //! with `c1 = 0.429043, c2 = 0.511664, c3 = 0.743125, c4 = 0.886227,
 //! c5 = 0.247708`.
 
-use crate::sphere::SphereMap;
-use glam::{DVec3, Vec3};
+use crate::sphere::{CubeView, SphereMap};
+use glam::{DVec3, Vec3, Vec4};
 use serde::{Deserialize, Serialize};
 
 /// The real SH basis of order 2 at unit `d`, in the module's index order.
@@ -63,7 +63,8 @@ const C4: f32 = 0.886_227;
 const C5: f32 = 0.247_708;
 
 impl Sh9 {
-    /// Projects a map (solid-angle weighted, f64 sums).
+    /// Projects a map (solid-angle weighted, f64 sums): the plain form, one
+    /// call a texel; [`Sh9::project_cube`] is the fast one for cubemaps.
     #[must_use]
     pub fn project(map: &dyn SphereMap) -> Sh9 {
         let mut acc = [DVec3::ZERO; 9];
@@ -74,6 +75,68 @@ impl Sh9 {
                 acc[k] += c * f64::from(y[k]);
             }
         });
+        Sh9 { coeffs: acc.map(|v| v.as_vec3()) }
+    }
+
+    /// Projects a cubemap: the sum of [`Sh9::project`] over the same texels,
+    /// computed four texels at a time. Each row's sums are kept in `f32`
+    /// lanes (at most `res / 4` terms a lane: a relative rounding error of
+    /// about `res / 4 × 6e-8`) and added in `f64`. The basis is evaluated in
+    /// [`basis`]'s order of operations. 3.2x to 4.1x faster than
+    /// [`Sh9::project`] on a 128 px map (the `sh-stage` group of the compose
+    /// bench, docs/results.md); test `cube_projection_matches_the_plain_projection`.
+    /// `view.geometry.res` must equal `view.map.res`.
+    #[must_use]
+    pub fn project_cube(view: &CubeView<'_>) -> Sh9 {
+        let res = view.map.res;
+        let per_face = res * res;
+        let (texels, dirs, omega) = (&view.map.texels, &view.geometry.dirs, &view.geometry.solid_angle);
+        let mut acc = [DVec3::ZERO; 9];
+        let lanes = |v: Vec4| v.as_dvec4().element_sum();
+        for (k0, (row_t, row_d)) in texels.chunks_exact(res).zip(dirs.chunks_exact(res)).enumerate() {
+            let row_o = &omega[(k0 * res) % per_face..][..res];
+            let mut a = [[Vec4::ZERO; 3]; 9];
+            let mut rest = [DVec3::ZERO; 9];
+            let quads = res / 4;
+            for q in 0..quads {
+                let (t, d) = (&row_t[4 * q..4 * q + 4], &row_d[4 * q..4 * q + 4]);
+                let o = Vec4::from_slice(&row_o[4 * q..4 * q + 4]);
+                let x = Vec4::new(d[0].x, d[1].x, d[2].x, d[3].x);
+                let y = Vec4::new(d[0].y, d[1].y, d[2].y, d[3].y);
+                let z = Vec4::new(d[0].z, d[1].z, d[2].z, d[3].z);
+                let c = [
+                    Vec4::new(t[0].x, t[1].x, t[2].x, t[3].x) * o,
+                    Vec4::new(t[0].y, t[1].y, t[2].y, t[3].y) * o,
+                    Vec4::new(t[0].z, t[1].z, t[2].z, t[3].z) * o,
+                ];
+                let ys = [
+                    Vec4::splat(0.282_095),
+                    Vec4::splat(0.488_603) * y,
+                    Vec4::splat(0.488_603) * z,
+                    Vec4::splat(0.488_603) * x,
+                    Vec4::splat(1.092_548) * x * y,
+                    Vec4::splat(1.092_548) * y * z,
+                    Vec4::splat(0.315_392) * (Vec4::splat(3.0) * z * z - Vec4::ONE),
+                    Vec4::splat(1.092_548) * x * z,
+                    Vec4::splat(0.546_274) * (x * x - y * y),
+                ];
+                for (ak, yk) in a.iter_mut().zip(ys) {
+                    for (akc, cc) in ak.iter_mut().zip(c) {
+                        *akc += cc * yk;
+                    }
+                }
+            }
+            for i in 4 * quads..res {
+                let y = basis(row_d[i]);
+                let c = row_t[i].as_dvec3() * f64::from(row_o[i]);
+                for (r, yk) in rest.iter_mut().zip(y) {
+                    *r += c * f64::from(yk);
+                }
+            }
+            for ((acc_k, ak), r) in acc.iter_mut().zip(a).zip(rest) {
+                *acc_k += DVec3::new(lanes(ak[0]), lanes(ak[1]), lanes(ak[2])) + r;
+            }
+        }
         Sh9 { coeffs: acc.map(|v| v.as_vec3()) }
     }
 

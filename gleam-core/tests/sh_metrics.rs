@@ -209,3 +209,55 @@ fn evaluating_an_estimate_gives_the_figures_of_evaluating_its_cubemap() {
     assert_close!(t.evaluate_estimate(&est16).log_rmse, t.evaluate_reduced(&by_fn16).log_rmse, 1e-5);
     assert_eq!(t.evaluate_estimate(&est), x, "the cached table gives the same figures again");
 }
+
+/// A cubemap of `res` with a smooth part, a tiny very bright spot and
+/// texel-to-texel noise (a dynamic range of about 1e5, as real maps have).
+fn rough_cube(res: usize, seed: u32) -> (CubeGeometry, Cubemap) {
+    let geo = CubeGeometry::new(res);
+    let spot = Vec3::new(0.3, 0.8, -0.5).normalize();
+    let texels = geo
+        .dirs
+        .iter()
+        .enumerate()
+        .map(|(k, &d)| {
+            let h = (k as u32).wrapping_mul(2_654_435_761).wrapping_add(seed.wrapping_mul(40_503)) >> 8;
+            let noise = (h % 1000) as f32 / 1000.0;
+            Vec3::new(0.2 + d.x.abs(), 0.5 * noise, 1.0 - d.y) + Vec3::splat(2e4) * (4000.0 * (d.dot(spot) - 1.0)).exp()
+        })
+        .collect();
+    (geo, Cubemap { res, texels })
+}
+
+#[test]
+fn cube_projection_matches_the_plain_projection() {
+    // Resolutions with and without a remainder of four-texel columns.
+    for (res, seed) in [(1, 1), (2, 2), (3, 3), (5, 4), (33, 5), (64, 6), (128, 7)] {
+        let (geo, cube) = rough_cube(res, seed);
+        let view = CubeView { map: &cube, geometry: &geo };
+        let (plain, fast) = (Sh9::project(&view), Sh9::project_cube(&view));
+        // Scale: the sum of |L| Omega over the map, which bounds every
+        // coefficient's terms.
+        let scale: f32 = cube.texels.iter().enumerate().map(|(k, t)| (t.x + t.y + t.z) * geo.solid_angle_of(k)).sum();
+        for k in 0..9 {
+            let d = (plain.coeffs[k] - fast.coeffs[k]).abs().max_element();
+            assert!(
+                d <= 1e-5 * scale,
+                "res {res} coefficient {k}: {:?} vs {:?} (difference {d}, scale {scale})",
+                plain.coeffs[k],
+                fast.coeffs[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn cube_light_matches_the_plain_light() {
+    for (res, seed) in [(1, 1), (3, 3), (33, 5), (128, 7)] {
+        let (geo, cube) = rough_cube(res, seed);
+        let view = CubeView { map: &cube, geometry: &geo };
+        assert_eq!(dominant_light(&view), gleam_core::light::dominant_light_cube(&view), "res {res}");
+    }
+    let geo = CubeGeometry::new(8);
+    let black = Cubemap::filled(8, Vec3::ZERO);
+    assert_eq!(gleam_core::light::dominant_light_cube(&CubeView { map: &black, geometry: &geo }), None);
+}
