@@ -312,7 +312,7 @@ pub const VORONOI_GRID_RES: usize = 48;
 /// Measured on the ten shared maps, 8 arrangements of the devices each,
 /// against composing a 128 px cubemap and projecting it (docs/results.md,
 /// scene-driven estimation): the same mean worst SH irradiance error
-/// (lower on 5 of 10 maps), 9 to 16 times faster in one run.
+/// (lower on 5 of 10 maps), 6 to 11 times faster in one run.
 #[derive(Debug)]
 pub struct ShFitter {
     /// Face resolution of the direction grid.
