@@ -107,6 +107,11 @@ fn peers_with_skewed_clocks_age_samples_consistently() {
     let b = Peer::start(cb).expect("b");
     assert!(wait(Duration::from_secs(10), || a.status().clock_rtt_ms.is_some() && b.status().clock_rtt_ms.is_some()));
     let (oa, ob) = (a.status().clock_offset_ms, b.status().clock_offset_ms);
+    // The round trips of the first clock estimates: each offset is off by at
+    // most half its probe's round trip, and later estimates only take a
+    // shorter probe.
+    let rtt = |p: &Peer| p.status().clock_rtt_ms.unwrap_or(0) as f32;
+    let (ra, rb) = (rtt(&a), rtt(&b));
     assert!((oa + 7_000).abs() <= 50, "a learns it is 7 s ahead: offset {oa}");
     assert!((ob - 4_000).abs() <= 50, "b learns it is 4 s behind: offset {ob}");
     let (id_a, id_b) = (a.status().peer_id.expect("a"), b.status().peer_id.expect("b"));
@@ -117,11 +122,17 @@ fn peers_with_skewed_clocks_age_samples_consistently() {
     // inconsistency would make every relayed batch stale or from the future.
     assert_eq!(a.status().batches_stale_on_arrival + b.status().batches_stale_on_arrival, 0);
     // Arrival minus capture time, both in host-clock estimates: a few ms,
-    // never seconds; slightly negative only within the sync error (half a
-    // round trip, and the 1 ms resolution of the timestamps).
+    // never seconds; negative only within the sync error: half of each
+    // side's round trip, and the 1 ms resolution of each side's timestamps.
+    // (Under load a first round trip can take 20 ms: CI measured -10 ms
+    // once, when a fixed bound of -5 ms was here.)
+    let floor = -((ra + rb) / 2.0 + 2.0);
     for p in [&a, &b] {
         let lat = p.latencies_ms();
-        assert!(!lat.is_empty() && lat.iter().all(|l| (-5.0..1000.0).contains(l)), "relay latencies in the host clock: {lat:?}");
+        assert!(
+            !lat.is_empty() && lat.iter().all(|l| (floor..1000.0).contains(l)),
+            "relay latencies in the host clock: {lat:?} (round trips {ra} and {rb} ms, floor {floor} ms)"
+        );
     }
 }
 
