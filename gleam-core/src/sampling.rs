@@ -57,6 +57,32 @@ pub enum SampleOrder {
     /// compare-models`).
     #[default]
     Stratified,
+    /// The stratified subset, with every ball pixel it does not take pooled
+    /// into the taken pixel nearest it in steps over the ball's image (a
+    /// breadth-first walk from all taken pixels at once, four neighbours a
+    /// step): each sample is then the footprint-weighted mean radiance of its
+    /// pixels, its direction their footprint-weighted mean, its footprint
+    /// their summed footprint. As a sensor with fewer, larger pixels records,
+    /// every pixel's light reaches some sample, where a subset keeps or drops
+    /// a small bright source by chance: better for irradiance (what a matte
+    /// scene needs, [`crate::scene`]), worse for a detailed map (a sample
+    /// averages about `footprint / budget` pixels).
+    Pooled,
+}
+
+impl SampleOrder {
+    /// Every order, in declaration order.
+    pub const ALL: [SampleOrder; 3] = [SampleOrder::CentreFirst, SampleOrder::Stratified, SampleOrder::Pooled];
+
+    /// The order's name, as in JSON and on the command line.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            SampleOrder::CentreFirst => "centre-first",
+            SampleOrder::Stratified => "stratified",
+            SampleOrder::Pooled => "pooled",
+        }
+    }
 }
 
 /// Sampling options.
@@ -202,7 +228,7 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
                     let (dx, dy) = (x - pcx, y - pcy);
                     (dx * dx + dy * dy).to_bits()
                 }
-                SampleOrder::Stratified => bit_reversed_morton(i as u32, j as u32),
+                SampleOrder::Stratified | SampleOrder::Pooled => bit_reversed_morton(i as u32, j as u32),
             };
             cands.push(Candidate { key, index: idx, dir: r.as_vec3(), dev, footprint });
         }
@@ -214,12 +240,17 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
         SampleOrder::Stratified if cands.len() > options.budget && options.budget > 0 => cands.len() as f32 / options.budget as f32,
         _ => 1.0,
     };
+    let dev_floor = deviation_floor(meta);
+    if options.order == SampleOrder::Pooled && cands.len() > options.budget && options.budget > 0 {
+        let samples = pooled(image, meta, options, &mut cands, (x0, x1, y0, y1), dev_floor, &mut stats);
+        stats.emitted = samples.len();
+        return Ok((samples, stats));
+    }
     if cands.len() > options.budget {
         cands.select_nth_unstable_by_key(options.budget, |c| (c.key, c.index));
         cands.truncate(options.budget);
     }
     cands.sort_unstable_by_key(|c| (c.key, c.index));
-    let dev_floor = deviation_floor(meta);
     let samples: Vec<Sample> = cands
         .iter()
         .map(|c| {
@@ -238,6 +269,87 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
         .collect();
     stats.emitted = samples.len();
     Ok((samples, stats))
+}
+
+/// [`SampleOrder::Pooled`]: the first `options.budget` of `cands` in
+/// stratified order, each with the ball pixels nearest it pooled in
+/// (`cands` holds more than the budget; `bounds` is the box they lie in).
+fn pooled(
+    image: &RgbImage,
+    meta: &ViewMeta,
+    options: &SamplingOptions,
+    cands: &mut [Candidate],
+    bounds: (usize, usize, usize, usize),
+    dev_floor: f32,
+    stats: &mut SamplingStats,
+) -> Vec<Sample> {
+    let (x0, x1, y0, y1) = bounds;
+    let width = meta.intrinsics.width;
+    let bw = x1 - x0;
+    // Per box pixel: the candidate there (`NONE` outside the ball), then
+    // the pool it joined.
+    const NONE: u32 = u32::MAX;
+    cands.sort_unstable_by_key(|c| (c.key, c.index));
+    let mut cand_at = vec![NONE; bw * (y1 - y0)];
+    let local = |index: usize| (index / width - y0) * bw + (index % width - x0);
+    for (n, c) in cands.iter().enumerate() {
+        cand_at[local(c.index)] = n as u32;
+    }
+    let taken = options.budget;
+    let mut pool = vec![NONE; cands.len()];
+    let mut queue = std::collections::VecDeque::with_capacity(cands.len());
+    for (n, p) in pool.iter_mut().enumerate().take(taken) {
+        *p = n as u32;
+        queue.push_back(n as u32);
+    }
+    // Breadth-first from every taken pixel at once, in the stratified order:
+    // each pixel joins the pool that reaches it first (deterministic).
+    while let Some(n) = queue.pop_front() {
+        let p = local(cands[n as usize].index);
+        let (px, py) = (p % bw, p / bw);
+        let steps = [(px > 0).then(|| p - 1), (px + 1 < bw).then(|| p + 1), (py > 0).then(|| p - bw), (py + 1 < y1 - y0).then(|| p + bw)];
+        for q in steps.into_iter().flatten() {
+            let m = cand_at[q];
+            if m != NONE && pool[m as usize] == NONE {
+                pool[m as usize] = pool[n as usize];
+                queue.push_back(m);
+            }
+        }
+    }
+    // Footprint-weighted sums per pool, in f64.
+    let mut sums = vec![(DVec3::ZERO, DVec3::ZERO, 0.0f64, false); taken];
+    for (c, &p) in cands.iter().zip(&pool) {
+        if p == NONE {
+            continue; // not connected to any taken pixel: dropped, as under a subset
+        }
+        let w = f64::from(c.footprint);
+        let e = &mut sums[p as usize];
+        e.0 += image.pixels[c.index].as_dvec3() * w;
+        e.1 += c.dir.as_dvec3() * w;
+        e.2 += w;
+        e.3 |= image.is_clipped(c.index);
+    }
+    cands[..taken]
+        .iter()
+        .zip(&sums)
+        .map(|(c, &(rad, dir, w, clipped))| {
+            stats.clipped += usize::from(clipped);
+            let (radiance, dir) = if w > 0.0 {
+                ((rad / w).as_vec3(), dir.try_normalize().map_or(c.dir, |d| d.as_vec3()))
+            } else {
+                (image.pixels[c.index], c.dir)
+            };
+            Sample {
+                dir,
+                radiance,
+                reliability: options.reliability.score(c.dev, dev_floor),
+                footprint_sr: (w as f32).clamp(1e-12, 4.0 * std::f32::consts::PI),
+                timestamp_ms: meta.timestamp_ms,
+                source: options.source,
+                clipped,
+            }
+        })
+        .collect()
 }
 
 /// The deviation of a point half a pixel from the centre of the ball's

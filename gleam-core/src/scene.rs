@@ -281,6 +281,12 @@ impl Plan {
             // Nine coefficients are fitted well by a few thousand samples;
             // more only cost time. The store keeps the newest.
             policy.capacity = SH_ONLY_CAPACITY;
+            // Irradiance needs every pixel's light, not each pixel's own
+            // direction: pool the ball pixels not taken into the taken ones.
+            policy.order = crate::sampling::SampleOrder::Pooled;
+            omitted.push(format!(
+                "point samples: each of the {samples} samples a frame pools the ball pixels nearest it (order pooled), so no pixel's light falls between samples"
+            ));
             omitted.push(format!("samples beyond the newest {SH_ONLY_CAPACITY}: nine SH coefficients do not need them"));
         }
         Plan {

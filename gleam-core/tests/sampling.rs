@@ -86,6 +86,100 @@ fn stratified_budget_spreads_over_the_ball() {
     assert!((sum_sub - sum_all).abs() < 0.1 * sum_all, "{sum_sub} vs {sum_all} ({} of {})", s.len(), st.footprint);
 }
 
+/// A view's image with a different value in every pixel (and a few bright
+/// spikes, which a subset keeps or drops by chance).
+fn textured(w: usize, h: usize) -> RgbImage {
+    let mut img = RgbImage::filled(w, h, Vec3::ZERO);
+    for (k, p) in img.pixels.iter_mut().enumerate() {
+        let x = (k as f32 * 0.618_034).fract();
+        *p = Vec3::new(0.1 + x, 0.5 + 0.3 * (k % 7) as f32, 1.0 + (k % 13) as f32);
+        if k % 997 == 0 {
+            *p *= 2e3;
+        }
+    }
+    img
+}
+
+#[test]
+fn pooled_samples_keep_every_ball_pixels_light() {
+    let meta = view(20.0, 15.0, 0.3);
+    let img = textured(320, 240);
+    let (all, st_all) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+    let (sub, _) = sample_view(&img, &meta, &opts(300, SampleOrder::Stratified)).expect("sample");
+    let (pooled, st) = sample_view(&img, &meta, &opts(300, SampleOrder::Pooled)).expect("sample");
+    assert_eq!(pooled.len(), 300);
+    assert_eq!((st.emitted, st.footprint), (300, st_all.footprint));
+    // Every ball pixel's footprint and light is in exactly one sample: the
+    // sums over the pooled samples are those over every pixel.
+    let footprint = |s: &[gleam_core::sampling::Sample]| s.iter().map(|x| f64::from(x.footprint_sr)).sum::<f64>();
+    let energy = |s: &[gleam_core::sampling::Sample]| {
+        s.iter().map(|x| x.radiance.as_dvec3() * f64::from(x.footprint_sr)).fold(DVec3::ZERO, |a, b| a + b)
+    };
+    let (fa, fp) = (footprint(&all), footprint(&pooled));
+    assert!((fp - fa).abs() < 1e-5 * fa, "footprints {fp} vs {fa}");
+    let (ea, ep) = (energy(&all), energy(&pooled));
+    assert!((ep - ea).abs().max_element() < 1e-4 * ea.max_element(), "energy {ep} vs every pixel's {ea}");
+    // Each is a mean of pixels: within the range of the image's values.
+    let (lo, hi) = img.pixels.iter().fold((Vec3::splat(f32::MAX), Vec3::ZERO), |(l, h), p| (l.min(*p), h.max(*p)));
+    for p in &pooled {
+        assert!(p.radiance.cmpge(lo * 0.9999).all() && p.radiance.cmple(hi * 1.0001).all(), "{p:?}");
+        assert_close!(p.dir.length(), 1.0, 1e-5);
+    }
+    // Pools are the pixels nearest each taken one: each pooled direction is
+    // near its stratified sample's (a pool spans a few pixels, about
+    // sqrt(footprint / budget)), and the reliabilities are the same.
+    let worst = sub.iter().zip(&pooled).map(|(a, b)| angle_between(a.dir, b.dir)).fold(0.0f32, f32::max);
+    assert!(worst < 0.5, "a pooled direction is {worst} rad from its taken pixel's");
+    assert!(sub.iter().zip(&pooled).all(|(a, b)| a.reliability == b.reliability));
+}
+
+#[test]
+fn pooled_samples_of_a_constant_image_are_that_constant() {
+    let meta = view(-40.0, 30.0, 0.35);
+    let c = Vec3::new(0.25, 1.5, 3.0);
+    let img = RgbImage::filled(320, 240, c);
+    let (s, _) = sample_view(&img, &meta, &opts(100, SampleOrder::Pooled)).expect("sample");
+    assert_eq!(s.len(), 100);
+    for x in &s {
+        assert_vec_close!(x.radiance, c, 1e-5);
+        assert!(!x.clipped);
+    }
+    // Above the footprint every pixel is its own sample, as in the other
+    // orders.
+    let (a, _) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Pooled)).expect("sample");
+    let (b, _) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+    assert_eq!(a, b);
+}
+
+#[test]
+fn a_pooled_sample_with_a_clipped_pixel_is_clipped() {
+    let meta = view(0.0, 0.0, 0.3);
+    let mut img = RgbImage::filled(320, 240, Vec3::splat(0.5));
+    img.clipped = vec![false; 320 * 240];
+    // One clipped pixel in the middle of the ball's image.
+    let (i, j) = (160, 120);
+    img.clipped[j * 320 + i] = true;
+    img.pixels[j * 320 + i] = Vec3::ONE;
+    let (s, st) = sample_view(&img, &meta, &opts(50, SampleOrder::Pooled)).expect("sample");
+    assert_eq!(s.iter().filter(|x| x.clipped).count(), 1, "the one pool holding the clipped pixel");
+    assert_eq!(st.clipped, 1);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn pooling_conserves_the_footprint_for_any_budget(budget in 1usize..4000, az in -180.0f64..180.0, el in -60.0f64..60.0, dist in 0.15f64..1.0) {
+        let meta = view(az, el, dist);
+        let img = RgbImage::filled(320, 240, Vec3::ONE);
+        let (all, _) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+        let (pooled, _) = sample_view(&img, &meta, &opts(budget, SampleOrder::Pooled)).expect("sample");
+        prop_assert_eq!(pooled.len(), budget.min(all.len()));
+        let fa: f64 = all.iter().map(|x| f64::from(x.footprint_sr)).sum();
+        let fp: f64 = pooled.iter().map(|x| f64::from(x.footprint_sr)).sum();
+        prop_assert!((fp - fa).abs() <= 1e-5 * fa, "footprints {} vs {}", fp, fa);
+    }
+}
+
 #[test]
 fn size_mismatch_is_an_error() {
     let meta = view(0.0, 0.0, 0.3);

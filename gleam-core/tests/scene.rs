@@ -32,6 +32,8 @@ fn an_all_matte_scene_plans_sh_only() {
     assert_eq!((p.policy.max_age_ms, p.policy.update_interval_ms, p.policy.samples_per_list), (200, 33, 500));
     assert!(p.omitted.iter().any(|o| o.starts_with("cubemap")), "{:?}", p.omitted);
     assert!(p.omitted.iter().any(|o| o.starts_with("dominant light")));
+    assert_eq!(p.policy.order, gleam_core::sampling::SampleOrder::Pooled, "irradiance wants every pixel's light");
+    assert!(p.omitted.iter().any(|o| o.starts_with("point samples")));
 }
 
 #[test]

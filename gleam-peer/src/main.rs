@@ -50,6 +50,7 @@ enum ReliabilityArg {
 enum OrderArg {
     CentreFirst,
     Stratified,
+    Pooled,
 }
 
 /// Policy choice shared by the commands that compose.
@@ -117,6 +118,7 @@ impl PolicyArgs {
             p.order = match v {
                 OrderArg::CentreFirst => SampleOrder::CentreFirst,
                 OrderArg::Stratified => SampleOrder::Stratified,
+                OrderArg::Pooled => SampleOrder::Pooled,
             };
         }
         if let Some(v) = self.fill {

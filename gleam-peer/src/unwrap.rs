@@ -8,7 +8,7 @@ use gleam_core::estimate::{Estimate, Estimator, Quality};
 use gleam_core::light::DominantLight;
 use gleam_core::metrics::{ErrorMetrics, GroundTruth, GroundTruthError, COMPARISON_WIDTH};
 use gleam_core::policy::{Policy, PolicyError};
-use gleam_core::sampling::{sample_view, Sample, SampleOrder, SamplingError, SamplingStats};
+use gleam_core::sampling::{sample_view, Sample, SamplingError, SamplingStats};
 use gleam_core::sh::Sh9;
 use gleam_core::sphere::EquirectMap;
 use gleam_core::store::{Batch, SampleStore, StoreStats};
@@ -265,10 +265,7 @@ pub fn format_report(r: &UnwrapReport) -> String {
         p.face_res,
         p.radius,
         p.reliability.name(),
-        match p.order {
-            SampleOrder::CentreFirst => "centre-first",
-            SampleOrder::Stratified => "stratified",
-        },
+        p.order.name(),
         r.composer
     );
     for (k, v) in r.views.iter().enumerate() {

@@ -456,6 +456,18 @@ fn main() -> Result<()> {
                     r.plan_errors.len()
                 );
             }
+            for r in rows.iter().filter(|r| r.full_plan_sampling_error.is_some()) {
+                let e = r.full_plan_sampling_error.unwrap_or(f64::NAN);
+                let lower = r.plan_errors.iter().zip(&r.full_plan_sampling_errors).filter(|(p, f)| p <= f).count();
+                println!(
+                    "{} ({}): the plan samples in order {}; the full pipeline given those samples instead: {} {e:.4} (plan lower or equal in {lower} of {})",
+                    r.scene,
+                    if r.dynamic { "dynamic" } else { "static" },
+                    r.sample_order,
+                    r.error_kind,
+                    r.full_plan_sampling_errors.len()
+                );
+            }
             for r in rows.iter().filter(|r| !r.dynamic) {
                 println!("{}: left out: {}", r.scene, r.omitted.join("; "));
             }
@@ -530,10 +542,7 @@ fn main() -> Result<()> {
                             let name = format!(
                                 "{} / {} / {}",
                                 rel.name(),
-                                match order {
-                                    SampleOrder::CentreFirst => "centre-first",
-                                    SampleOrder::Stratified => "stratified",
-                                },
+                                order.name(),
                                 if pe.is_some() { "pose error 0.2 deg + 1 mm" } else { "exact pose" }
                             );
                             v.push((name, rel, order, pe));

@@ -8,7 +8,8 @@
 //! policy's age at 30 frames a second (at most 10 a device), sampled at the
 //! plan's budget; the plan keeps at most its store capacity (the newest), the
 //! full pipeline all of them. The full pipeline is what gleam does without a
-//! scene: compose a 128 px cubemap, project SH, find the dominant light, and
+//! scene: sample in the default order, compose a 128 px cubemap, project SH,
+//! find the dominant light, and
 //! (for the glossy scene's comparison) prefilter GGX levels every 0.1 from
 //! 0.1 to 1.0.
 //!
@@ -28,7 +29,7 @@ use gleam_core::estimate::Estimator;
 use gleam_core::metrics::{GroundTruth, COMPARISON_WIDTH};
 use gleam_core::policy::Policy;
 use gleam_core::prefilter::{mip_chain, prefilter_level};
-use gleam_core::sampling::{sample_view, Sample};
+use gleam_core::sampling::{sample_view, Sample, SampleOrder};
 use gleam_core::scene::{Plan, Planner, Scene, PREFILTER_SAMPLES};
 use gleam_core::sphere::EquirectMap;
 use serde::Serialize;
@@ -86,6 +87,15 @@ pub struct Row {
     pub plan_errors: Vec<f64>,
     /// Error of the full pipeline on each turn.
     pub full_errors: Vec<f64>,
+    /// The plan's sample order (the full pipeline samples in the default
+    /// order, as gleam does without a scene).
+    pub sample_order: String,
+    /// Error of the full pipeline given the plan's samples instead (mean
+    /// over the turns), when the plan samples in another order: tells what
+    /// the plan's sampling gains from what its estimator gains.
+    pub full_plan_sampling_error: Option<f64>,
+    /// The same on each turn (empty when the orders agree).
+    pub full_plan_sampling_errors: Vec<f64>,
     /// What the plan left out.
     pub omitted: Vec<String>,
 }
@@ -181,6 +191,8 @@ struct Turn {
     plan: f64,
     /// Error of the full pipeline.
     full: f64,
+    /// Error of the full pipeline on the plan's sampling (when it differs).
+    full_plan_sampling: Option<f64>,
 }
 
 /// One room's samples and both pipelines, set up for a plan.
@@ -188,8 +200,13 @@ struct Rig {
     /// What the plan's store holds: at most `capacity` samples, the newest
     /// (the last added).
     samples: Vec<Sample>,
-    /// Every sample the devices sent (the full pipeline sees them all).
+    /// Every sample the devices sent without a scene, in the default order
+    /// (the full pipeline sees them all).
     full_samples: Vec<Sample>,
+    /// Every sample the devices sent under the plan's sampling, when it
+    /// differs from the default (its order): the full pipeline is also run on
+    /// them, so that the table tells the plan's sampling from its estimator.
+    plan_sampling: Option<Vec<Sample>>,
     /// The scene-driven plan.
     planner: Planner,
     /// The full pipeline: the plan's policy at 128 px.
@@ -199,13 +216,18 @@ struct Rig {
 impl Rig {
     /// Samples of `env` under `plan`, and both pipelines.
     fn new(env: &EquirectMap, plan: &Plan) -> Rig {
-        let full_samples = samples_for(env, &plan.policy);
-        let samples = full_samples[full_samples.len().saturating_sub(plan.policy.capacity)..].to_vec();
+        let plan_all = samples_for(env, &plan.policy);
+        let samples = plan_all[plan_all.len().saturating_sub(plan.policy.capacity)..].to_vec();
         let mut full_policy = plan.policy;
         full_policy.face_res = 128;
+        // Without a scene, gleam samples in the default order.
+        full_policy.order = SampleOrder::default();
+        let (full_samples, plan_sampling) =
+            if plan.policy.order == full_policy.order { (plan_all, None) } else { (samples_for(env, &full_policy), Some(plan_all)) };
         Rig {
             samples,
             full_samples,
+            plan_sampling,
             planner: Planner::new(plan.clone(), ComposerKind::Fast),
             full: Estimator::new(full_policy, ComposerKind::Fast),
         }
@@ -218,12 +240,17 @@ fn errors(env: &EquirectMap, rig: &mut Rig, name: &str, plan: &Plan) -> Result<(
     let truth = GroundTruth::new(env.clone(), COMPARISON_WIDTH)?;
     let p = rig.planner.estimate(&rig.samples, &mut NoClock)?;
     let f = rig.full.estimate(&rig.full_samples, 0, &mut NoClock)?;
+    let fp = match &rig.plan_sampling {
+        Some(s) => Some(rig.full.estimate(s, 0, &mut NoClock)?),
+        None => None,
+    };
     Ok(match name {
         "all matte" => (
             "SH irradiance max rel",
             Turn {
                 plan: p.sh.as_ref().map_or(f64::NAN, |sh| f64::from(truth.sh_irradiance_error(sh))),
                 full: f64::from(truth.sh_irradiance_error(&f.sh)),
+                full_plan_sampling: fp.map(|e| f64::from(truth.sh_irradiance_error(&e.sh))),
             },
         ),
         "mixed" => {
@@ -234,7 +261,12 @@ fn errors(env: &EquirectMap, rig: &mut Rig, name: &str, plan: &Plan) -> Result<(
             let f_level = prefilter_level(&mip_chain(&f.composition.cubemap), r, res, PREFILTER_SAMPLES);
             (
                 "GGX level log RMSE (roughness of the smoothest glossy level)",
-                Turn { plan: p_level.map_or(f64::NAN, |l| level_log_rmse(&l, &t_level)), full: level_log_rmse(&f_level, &t_level) },
+                Turn {
+                    plan: p_level.map_or(f64::NAN, |l| level_log_rmse(&l, &t_level)),
+                    full: level_log_rmse(&f_level, &t_level),
+                    full_plan_sampling: fp
+                        .map(|e| level_log_rmse(&prefilter_level(&mip_chain(&e.composition.cubemap), r, res, PREFILTER_SAMPLES), &t_level)),
+                },
             )
         }
         _ => (
@@ -242,6 +274,7 @@ fn errors(env: &EquirectMap, rig: &mut Rig, name: &str, plan: &Plan) -> Result<(
             Turn {
                 plan: p.cubemap.as_ref().map_or(f64::NAN, |c| f64::from(truth.evaluate_cubemap(c).log_rmse)),
                 full: f64::from(truth.evaluate_cubemap(&f.composition.cubemap).log_rmse),
+                full_plan_sampling: fp.map(|e| f64::from(truth.evaluate_cubemap(&e.composition.cubemap).log_rmse)),
             },
         ),
     })
@@ -250,7 +283,7 @@ fn errors(env: &EquirectMap, rig: &mut Rig, name: &str, plan: &Plan) -> Result<(
 /// Median update times of the plan, the full pipeline and the full pipeline
 /// with GGX levels 0.1 to 1.0, over `reps` updates on `rig`'s samples.
 fn times(rig: &mut Rig, reps: usize) -> Result<(f64, f64, f64)> {
-    let Rig { samples, full_samples, planner, full } = rig;
+    let Rig { samples, full_samples, planner, full, .. } = rig;
     let (mut tp, mut tf, mut tfp) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..reps.max(1) {
         let t = Instant::now();
@@ -288,11 +321,13 @@ pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>)
             let (plan_ms, full_ms, full_prefilter_ms) = times(&mut rig, reps)?;
             let samples = rig.samples.len();
             let (kind, e) = errors(env, &mut rig, name, &plan)?;
-            let (mut plan_errors, mut full_errors) = (vec![e.plan], vec![e.full]);
+            let (mut plan_errors, mut full_errors, mut full_plan_sampling_errors) = (vec![e.plan], vec![e.full], vec![]);
+            full_plan_sampling_errors.extend(e.full_plan_sampling);
             for t in &turns {
                 let (_, e) = errors(t, &mut Rig::new(t, &plan), name, &plan)?;
                 plan_errors.push(e.plan);
                 full_errors.push(e.full);
+                full_plan_sampling_errors.extend(e.full_plan_sampling);
             }
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
             rows.push(Row {
@@ -306,8 +341,11 @@ pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>)
                 plan_error: mean(&plan_errors),
                 full_error: mean(&full_errors),
                 turn_degrees: shifts.iter().map(|&s| 360.0 * s as f64 / env.width.max(1) as f64).collect(),
+                full_plan_sampling_error: (!full_plan_sampling_errors.is_empty()).then(|| mean(&full_plan_sampling_errors)),
                 plan_errors,
                 full_errors,
+                full_plan_sampling_errors,
+                sample_order: plan.policy.order.name().into(),
                 omitted: plan.omitted.clone(),
             });
         }
