@@ -173,21 +173,27 @@ fn bench(c: &mut Criterion) {
         g.finish();
     }
 
-    // The all-matte scene's plan against the full pipeline, same samples,
+    // The all-matte scene's plan against the full pipeline, same views,
     // same run: four views 90 degrees apart (320x240, 4x4 rays a pixel),
     // 500 samples a frame, two frames each (the newest 4000, as gleam-sim
-    // scene-bench's plan holds them); the plan fits SH directly
-    // (`ShFitter`), the full pipeline composes 128 px and projects.
+    // scene-bench's plan holds them). The full pipeline samples them in the
+    // default order, composes 128 px and projects; the plan samples them
+    // pooled and fits SH directly (`FootprintFitter`; `ShFitter`, the
+    // Voronoi fit it replaced, on the same samples).
     {
         let mut policy = Policy::custom(500, 1500, 128);
         policy.capacity = 4000;
-        let mut samples = Vec::new();
+        let mut pooled = policy;
+        pooled.order = gleam_core::sampling::SampleOrder::Pooled;
+        let (mut samples, mut pooled_samples) = (Vec::new(), Vec::new());
         for frame in 0..2 {
             for v in 0..4 {
                 let meta = ViewMeta::looking_at_probe(320, 240, 60.0, DVec3::ZERO, 0.03, 90.0 * v as f64, 20.0, 0.35);
                 let cap = capture(&env, &meta, &CaptureOptions { supersample: 4, ..CaptureOptions::default() });
                 let (s, _) = sample_view(&cap.image, &meta, &policy.sampling(v)).expect("sizes match");
                 samples.extend(s.into_iter().map(|x| Sample { timestamp_ms: 33 * frame, ..x }));
+                let (s, _) = sample_view(&cap.image, &meta, &pooled.sampling(v)).expect("sizes match");
+                pooled_samples.extend(s.into_iter().map(|x| Sample { timestamp_ms: 33 * frame, ..x }));
             }
         }
         let mut g = c.benchmark_group("matte-plan");
@@ -196,8 +202,10 @@ fn bench(c: &mut Criterion) {
         g.bench_function(format!("full pipeline (baseline)/{}smp", samples.len()), |b| {
             b.iter(|| black_box(full.estimate(black_box(&samples), 0, &mut NoClock).expect("estimate")))
         });
-        let mut fitter = gleam_core::scene::ShFitter::new();
-        g.bench_function("ShFitter::fit", |b| b.iter(|| black_box(fitter.fit(black_box(&samples)))));
+        let mut fitter = gleam_core::scene::FootprintFitter::new();
+        g.bench_function("FootprintFitter::fit (the plan)", |b| b.iter(|| black_box(fitter.fit(black_box(&pooled_samples)))));
+        let mut voronoi = gleam_core::scene::ShFitter::new();
+        g.bench_function("ShFitter::fit (Voronoi, before)", |b| b.iter(|| black_box(voronoi.fit(black_box(&pooled_samples)))));
         g.finish();
     }
 

@@ -297,6 +297,174 @@ impl Plan {
     }
 }
 
+/// Face resolutions of the grids over which [`FootprintFitter`] averages
+/// its cell normalisation: every one from 2 to 8 (texels of 45° to 11°).
+pub const FOOTPRINT_GRIDS: [usize; 7] = [2, 3, 4, 5, 6, 7, 8];
+
+/// SH from the samples directly by footprint quadrature, without a
+/// cubemap, the fit of SH-only plans:
+///
+/// `L_k ≈ (1/G) Σ_g [ Σ_{c ∈ g, S_c > 0} (Ω_c / S_c) Σ_{i ∈ c} w_i L_i Y_k(d_i)
+///                   + Σ_{c ∈ g, S_c = 0} Ω_c L̄_{n(c)} Y_k(u_c) ]`
+///
+/// over the `G` cube grids of [`FOOTPRINT_GRIDS`]. A sample `i` (direction
+/// `d_i`, radiance `L_i`) weighs `w_i = f_i r_i`, its footprint `f_i` (the
+/// solid angle its pixels saw) times its reliability `r_i`. `S_c = Σ_{i ∈ c}
+/// w_i` over the samples whose direction falls in cell `c`, of solid angle
+/// `Ω_c`: each cell's samples share its solid angle in proportion to their
+/// weights, so where views overlap no direction counts twice, and the more
+/// reliable view counts more. Each sample keeps its own direction in
+/// `Y_k(d_i)`. A cell no sample reached takes the mean radiance
+/// `L̄ = Σ w L / S` of the nearest reached cell of its grid (by the angle
+/// between centres `u`), as a nearest fill would. Averaging over grids of
+/// several resolutions makes the partition soft: one grid's cell edges
+/// decide how a sample at a view's edge shares its solid angle, several
+/// grids average that out.
+///
+/// Made for pooled samples ([`crate::sampling::SampleOrder::Pooled`]), whose
+/// footprints tile what each view saw. Measured on the ten shared maps, 8
+/// arrangements of the devices each (docs/results.md, scene-driven
+/// estimation): lower worst SH irradiance error than composing a 128 px
+/// cubemap and projecting it on 9 of 10 maps. Reuses its buffers.
+#[derive(Debug, Default)]
+pub struct FootprintFitter {
+    /// One per resolution of [`FOOTPRINT_GRIDS`].
+    grids: Vec<FootprintGrid>,
+    /// Per valid sample: its cell in each grid, and `w_i L_i` and `d_i`.
+    placed: Vec<Placed>,
+}
+
+/// A valid sample in [`FootprintFitter`].
+#[derive(Debug, Clone, Copy)]
+struct Placed {
+    /// Its cell in each grid (at most 6 * 8 * 8).
+    cells: [u16; FOOTPRINT_GRIDS.len()],
+    /// `w_i L_i`.
+    light: Vec3,
+    /// `d_i`.
+    dir: Vec3,
+}
+
+/// One grid of [`FootprintFitter`].
+#[derive(Debug)]
+struct FootprintGrid {
+    /// Face resolution.
+    res: usize,
+    /// Solid angle `Ω_c` and centre direction `u_c` of each cell.
+    geometry: CubeGeometry,
+    /// `S_c`, per cell.
+    weight: Vec<f64>,
+    /// `Σ w L`, per cell: summed only on a grid with a cell no sample
+    /// reached (for its fill).
+    radiance: Vec<glam::DVec3>,
+    /// `Ω_c / (G S_c)` per reached cell: a sample's share of its cell.
+    share: Vec<f64>,
+}
+
+impl FootprintGrid {
+    /// The cell of face coordinates `(sc, tc)` on `face`.
+    fn cell(&self, face: usize, sc: f32, tc: f32) -> usize {
+        let (i, j) = crate::cubemap::face_texel(sc, tc, self.res);
+        (face * self.res + j) * self.res + i
+    }
+}
+
+impl FootprintFitter {
+    /// A fitter over [`FOOTPRINT_GRIDS`], with no buffers yet.
+    #[must_use]
+    pub fn new() -> FootprintFitter {
+        FootprintFitter::default()
+    }
+
+    /// Nine SH coefficients of radiance from `samples`; invalid samples are
+    /// skipped. `None` when no sample is valid.
+    pub fn fit(&mut self, samples: &[Sample]) -> Option<Sh9> {
+        if self.grids.is_empty() {
+            self.grids = FOOTPRINT_GRIDS
+                .iter()
+                .map(|&res| FootprintGrid {
+                    res,
+                    geometry: CubeGeometry::new(res),
+                    weight: vec![0.0; 6 * res * res],
+                    radiance: vec![glam::DVec3::ZERO; 6 * res * res],
+                    share: vec![0.0; 6 * res * res],
+                })
+                .collect();
+        }
+        for g in &mut self.grids {
+            g.weight.fill(0.0);
+        }
+        self.placed.clear();
+        for s in samples.iter().filter(|s| sample_is_valid(s)) {
+            let Some((f, sc, tc)) = crate::cubemap::try_dir_to_face(s.dir) else { continue };
+            let w = s.footprint_sr * s.reliability;
+            let mut cells = [0u16; FOOTPRINT_GRIDS.len()];
+            for (g, cell) in self.grids.iter_mut().zip(&mut cells) {
+                let c = g.cell(f as usize, sc, tc);
+                g.weight[c] += f64::from(w);
+                *cell = c as u16; // at most 6 * 8 * 8 cells
+            }
+            self.placed.push(Placed { cells, light: s.radiance * w, dir: s.dir });
+        }
+        if self.placed.is_empty() {
+            return None;
+        }
+        let share = 1.0 / self.grids.len() as f64;
+        for g in &mut self.grids {
+            let per_face = g.res * g.res;
+            for (c, (sh, &sum)) in g.share.iter_mut().zip(&g.weight).enumerate() {
+                *sh = if sum > 0.0 { f64::from(g.geometry.solid_angle[c % per_face]) * share / sum } else { 0.0 };
+            }
+        }
+        let mut acc = [glam::DVec3::ZERO; 9];
+        // The samples: each with its mean share Ω_c / S_c over the grids,
+        // summed in f32 lanes over blocks of 64 samples and the blocks in f64.
+        for block in self.placed.chunks(64) {
+            let mut lanes = [glam::Vec4::ZERO; 9];
+            for p in block {
+                let scale: f64 = self.grids.iter().zip(&p.cells).map(|(g, &c)| g.share[usize::from(c)]).sum();
+                let l = (p.light * scale as f32).extend(0.0);
+                for (a, yk) in lanes.iter_mut().zip(basis(p.dir)) {
+                    *a += l * yk;
+                }
+            }
+            for (a, l) in acc.iter_mut().zip(lanes) {
+                *a += l.truncate().as_dvec3();
+            }
+        }
+        // The cells no sample reached: the nearest reached cell's mean (the
+        // cells' radiance sums are needed only for a grid with such cells).
+        for (n, g) in self.grids.iter_mut().enumerate() {
+            if !g.weight.contains(&0.0) {
+                continue;
+            }
+            g.radiance.fill(glam::DVec3::ZERO);
+            for p in &self.placed {
+                g.radiance[usize::from(p.cells[n])] += p.light.as_dvec3();
+            }
+            for (c, &sum) in g.weight.iter().enumerate() {
+                if sum > 0.0 {
+                    continue;
+                }
+                let u = g.geometry.dirs[c];
+                let mut best = (f32::NEG_INFINITY, usize::MAX);
+                for (m, &wm) in g.weight.iter().enumerate() {
+                    let cos = u.dot(g.geometry.dirs[m]);
+                    if wm > 0.0 && cos > best.0 {
+                        best = (cos, m);
+                    }
+                }
+                let Some(&wn) = g.weight.get(best.1) else { continue };
+                let l = g.radiance[best.1] / wn * (f64::from(g.geometry.solid_angle[c % (g.res * g.res)]) * share);
+                for (a, yk) in acc.iter_mut().zip(basis(u)) {
+                    *a += l * f64::from(yk);
+                }
+            }
+        }
+        Some(Sh9 { coeffs: acc.map(|v| v.as_vec3()) })
+    }
+}
+
 /// Face resolution of the direction grid on which [`ShFitter`] measures
 /// each sample's Voronoi cell (1.9° texels).
 pub const VORONOI_GRID_RES: usize = 48;
@@ -601,7 +769,7 @@ pub struct Planner {
     /// Texel tables of the plan's resolution.
     geometry: Option<CubeGeometry>,
     /// The SH fit of SH-only plans (its buffers are reused).
-    fitter: ShFitter,
+    fitter: FootprintFitter,
 }
 
 impl std::fmt::Debug for Planner {
@@ -615,7 +783,7 @@ impl Planner {
     #[must_use]
     pub fn new(plan: Plan, kind: ComposerKind) -> Planner {
         let geometry = plan.outputs.cubemap_res.map(CubeGeometry::new);
-        Planner { plan, composer: kind.build(), geometry, fitter: ShFitter::new() }
+        Planner { plan, composer: kind.build(), geometry, fitter: FootprintFitter::new() }
     }
 
     /// The plan.

@@ -248,3 +248,123 @@ fn voronoi_sh_fit_fills_what_no_sample_saw() {
     // Looking down the irradiance is at least that of a uniform 1.0 horizon.
     assert!(fit.irradiance(-Vec3::Y).x > 0.9 * std::f32::consts::PI, "{}", fit.irradiance(-Vec3::Y));
 }
+
+/// Worst relative irradiance difference of `a` from `b` over 200 directions.
+fn worst_rel(a: &Sh9, b: &Sh9, rot: gleam_core::glam::Quat) -> f32 {
+    let mut worst = 0.0f32;
+    for n in fibonacci_sphere(200) {
+        let (ea, eb) = (a.irradiance(n), b.irradiance(rot * n));
+        worst = worst.max(((ea - eb).abs() / eb).max_element());
+    }
+    worst
+}
+
+#[test]
+fn footprint_sh_fit_matches_the_projection() {
+    use gleam_core::scene::FootprintFitter;
+    let dirs = fibonacci_sphere(4000);
+    let mut fitter = FootprintFitter::new();
+    // A constant: every cell's samples share its solid angle, so the
+    // weights sum to 4 pi on every grid (L00 is exact) and the irradiance is
+    // pi c, up to the bands 1 and 2 of the samples' spread within the cells
+    // (each keeps its own direction): measured 1.1e-3.
+    let c = Vec3::new(0.5, 2.0, 4.0);
+    let fit = fitter.fit(&dirs.iter().map(|&d| sample(d, c)).collect::<Vec<_>>()).expect("fits");
+    let l00 = fit.coeffs[0] / (c * 0.282_095 * 4.0 * std::f32::consts::PI);
+    assert!((l00 - Vec3::ONE).abs().max_element() < 1e-5, "L00 / its exact value: {l00}");
+    let mut worst = 0.0f32;
+    for n in fibonacci_sphere(50) {
+        let e = fit.irradiance(n);
+        worst = worst.max(((e - c * std::f32::consts::PI).abs() / (c * std::f32::consts::PI)).max_element());
+    }
+    println!("constant: worst relative irradiance difference {worst:.2e}");
+    assert!(worst < 3e-3, "{worst}");
+    // A band-limited radiance: each sample keeps its own direction, so the
+    // quadrature is as good as the samples' spread within each cell.
+    let fit = fitter.fit(&dirs.iter().map(|&d| sample(d, band_limited(d))).collect::<Vec<_>>()).expect("fits");
+    let worst = worst_rel(&fit, &projection_of(band_limited), gleam_core::glam::Quat::IDENTITY);
+    println!("band-limited radiance: worst relative irradiance difference {worst:.2e}");
+    assert!(worst < 5e-3, "{worst}");
+    // Nothing valid: no fit.
+    assert!(fitter.fit(&[]).is_none());
+    let bad = Sample { radiance: Vec3::splat(f32::NAN), ..sample(Vec3::Y, Vec3::ONE) };
+    assert!(fitter.fit(&[bad]).is_none());
+}
+
+#[test]
+fn footprint_sh_fit_counts_overlapping_views_once_and_the_reliable_one_more() {
+    use gleam_core::scene::FootprintFitter;
+    let dirs = fibonacci_sphere(3000);
+    let mut fitter = FootprintFitter::new();
+    let one: Vec<_> = dirs.iter().map(|&d| sample(d, band_limited(d))).collect();
+    let a = fitter.fit(&one).expect("fits");
+    // A second view of the same directions, with footprints twice as large:
+    // where views overlap no direction counts twice.
+    let mut two = one.clone();
+    two.extend(one.iter().map(|s| Sample { footprint_sr: s.footprint_sr * 2.0, source: 1, ..*s }));
+    let b = fitter.fit(&two).expect("fits");
+    let worst = worst_rel(&b, &a, gleam_core::glam::Quat::IDENTITY);
+    assert!(worst < 1e-5, "two views of the same light: {worst}");
+    // Two views disagree (radiance 1 and 4), the second three times as
+    // reliable: each cell's light is their reliability-weighted mean, 3.25.
+    let mut mixed: Vec<_> = dirs.iter().map(|&d| sample(d, Vec3::ONE)).collect();
+    mixed.extend(dirs.iter().map(|&d| Sample { reliability: 3.0, source: 1, ..sample(d, Vec3::splat(4.0)) }));
+    let m = fitter.fit(&mixed).expect("fits");
+    let e = m.irradiance(Vec3::X).x / std::f32::consts::PI;
+    assert!((e - 3.25).abs() < 3e-3, "{e}");
+}
+
+#[test]
+fn footprint_sh_fit_follows_a_rotation_and_a_bright_light() {
+    use gleam_core::scene::{light_from_sh, FootprintFitter};
+    let light = Vec3::new(0.3, 0.8, -0.52).normalize();
+    let f = |d: Vec3| Vec3::splat(0.2) + Vec3::new(30.0, 28.0, 25.0) * (40.0 * (d.dot(light) - 1.0)).exp();
+    let rot = gleam_core::glam::Quat::from_axis_angle(Vec3::new(1.0, 2.0, -0.5).normalize(), 1.1);
+    let dirs = fibonacci_sphere(3000);
+    let mut fitter = FootprintFitter::new();
+    let a = fitter.fit(&dirs.iter().map(|&d| sample(d, f(d))).collect::<Vec<_>>()).expect("fits");
+    let b = fitter.fit(&dirs.iter().map(|&d| sample(rot * d, f(d))).collect::<Vec<_>>()).expect("fits");
+    // A bright light's samples share their cells' solid angles by count:
+    // at 8 px faces about 8 samples a cell, so one more or less moves a
+    // share by about 12 %, a few percent once averaged over the seven grids
+    // (measured 2.3e-2). A wrong basis or face would move it by far more.
+    let worst = worst_rel(&a, &b, rot);
+    println!("rotated samples: worst relative irradiance difference {worst:.2e}");
+    assert!(worst < 0.04, "{worst}");
+    let truth = projection_of(f);
+    let err = worst_rel(&a, &truth, gleam_core::glam::Quat::IDENTITY);
+    println!("bright light: worst relative irradiance difference from the projection {err:.2e}");
+    assert!(err < 0.04, "{err}");
+    let found = light_from_sh(&a).expect("a light");
+    let angle = found.direction.dot(light).clamp(-1.0, 1.0).acos().to_degrees();
+    assert!(angle < 1.0, "{angle}");
+}
+
+#[test]
+fn footprint_sh_fit_fills_what_no_sample_saw() {
+    use gleam_core::scene::FootprintFitter;
+    // The upper hemisphere only: the cells below take the nearest reached
+    // cell's mean (the horizon's), as a composed map's fill would.
+    let s: Vec<_> = fibonacci_sphere(3000).into_iter().filter(|d| d.y > 0.05).map(|d| sample(d, Vec3::splat(1.0 + d.y))).collect();
+    let fit = FootprintFitter::new().fit(&s).expect("fits");
+    for n in fibonacci_sphere(100) {
+        let e = fit.irradiance(n);
+        assert!(e.is_finite() && e.min_element() > 0.0, "at {n}: {e}");
+    }
+    let down = fit.irradiance(-Vec3::Y).x;
+    assert!(down > 0.9 * std::f32::consts::PI && down < 1.5 * std::f32::consts::PI, "{down}");
+    // A constant over the upper hemisphere only: the whole sphere is that
+    // constant once filled (L00 exactly). A cell the horizon cuts keeps all
+    // its solid angle at its samples' directions, above the horizon, which
+    // tilts the irradiance up by a few percent (measured 2.0e-2).
+    let c: Vec<_> = fibonacci_sphere(3000).into_iter().filter(|d| d.y > 0.05).map(|d| sample(d, Vec3::splat(2.0))).collect();
+    let fit = FootprintFitter::new().fit(&c).expect("fits");
+    let l00 = fit.coeffs[0].x / (2.0 * 0.282_095 * 4.0 * std::f32::consts::PI);
+    assert!((l00 - 1.0).abs() < 1e-5, "L00 / its exact value: {l00}");
+    let mut worst = 0.0f32;
+    for n in fibonacci_sphere(50) {
+        worst = worst.max((fit.irradiance(n).x / std::f32::consts::PI - 2.0).abs() / 2.0);
+    }
+    println!("half-seen constant: worst relative irradiance difference {worst:.2e}");
+    assert!(worst < 0.04, "{worst}");
+}
