@@ -10,9 +10,12 @@
 //! * A material with roughness ≥ [`MATTE_ROUGHNESS`] is matte: its specular
 //!   lobe is as wide as the order-2 SH resolve, so SH irradiance is enough.
 //!   A scene of only matte materials gets **SH only**, fitted from the
-//!   samples directly by Voronoi quadrature ([`ShFitter`]): no cubemap is
-//!   composed. (The least-squares fit [`fit_sh_from_samples`] is kept for
-//!   comparison: it had higher error, docs/results.md.)
+//!   samples directly by footprint quadrature ([`FootprintFitter`]): no
+//!   cubemap is composed. Its samples are pooled
+//!   ([`crate::sampling::SampleOrder::Pooled`]): every ball pixel's light
+//!   is in some sample. (The Voronoi fit [`ShFitter`] and the least-squares
+//!   fit [`fit_sh_from_samples`] are kept for comparison: both had higher
+//!   error, docs/results.md.)
 //! * Otherwise the cubemap's face resolution is twice what the smoothest
 //!   material's lobe needs ([`SOURCE_OVERSAMPLE`] times
 //!   [`crate::prefilter::face_res_for_roughness`], at most 128; 128 for a
@@ -301,6 +304,12 @@ impl Plan {
 /// its cell normalisation: every one from 2 to 8 (texels of 45° to 11°).
 pub const FOOTPRINT_GRIDS: [usize; 7] = [2, 3, 4, 5, 6, 7, 8];
 
+/// Face resolution of the texels the cells of [`FootprintFitter`]'s grids
+/// are made of: a cell is the texels of this resolution whose centres fall
+/// in it (so one lookup places a sample in every grid), its solid angle
+/// theirs.
+pub const FOOTPRINT_TEXELS: usize = 32;
+
 /// SH from the samples directly by footprint quadrature, without a
 /// cubemap, the fit of SH-only plans:
 ///
@@ -330,6 +339,8 @@ pub const FOOTPRINT_GRIDS: [usize; 7] = [2, 3, 4, 5, 6, 7, 8];
 pub struct FootprintFitter {
     /// One per resolution of [`FOOTPRINT_GRIDS`].
     grids: Vec<FootprintGrid>,
+    /// Per texel of [`FOOTPRINT_TEXELS`]: its cell in each grid.
+    cells: Vec<[u16; FOOTPRINT_GRIDS.len()]>,
     /// Per valid sample: its cell in each grid, and `w_i L_i` and `d_i`.
     placed: Vec<Placed>,
 }
@@ -348,10 +359,11 @@ struct Placed {
 /// One grid of [`FootprintFitter`].
 #[derive(Debug)]
 struct FootprintGrid {
-    /// Face resolution.
-    res: usize,
-    /// Solid angle `Ω_c` and centre direction `u_c` of each cell.
-    geometry: CubeGeometry,
+    /// Solid angle `Ω_c` of each cell (the sum of its texels').
+    solid_angle: Vec<f64>,
+    /// Centre direction `u_c` of each cell (its texels' solid-angle-weighted
+    /// mean direction).
+    dirs: Vec<Vec3>,
     /// `S_c`, per cell.
     weight: Vec<f64>,
     /// `Σ w L`, per cell: summed only on a grid with a cell no sample
@@ -361,11 +373,37 @@ struct FootprintGrid {
     share: Vec<f64>,
 }
 
-impl FootprintGrid {
-    /// The cell of face coordinates `(sc, tc)` on `face`.
-    fn cell(&self, face: usize, sc: f32, tc: f32) -> usize {
-        let (i, j) = crate::cubemap::face_texel(sc, tc, self.res);
-        (face * self.res + j) * self.res + i
+impl FootprintFitter {
+    /// The grids of [`FOOTPRINT_GRIDS`] and each texel's cells.
+    fn build(&mut self) {
+        let t = FOOTPRINT_TEXELS;
+        let texels = CubeGeometry::new(t);
+        self.cells = vec![[0; FOOTPRINT_GRIDS.len()]; 6 * t * t];
+        self.grids = FOOTPRINT_GRIDS
+            .iter()
+            .enumerate()
+            .map(|(n, &res)| {
+                let mut solid_angle = vec![0.0f64; 6 * res * res];
+                let mut centroid = vec![glam::DVec3::ZERO; 6 * res * res];
+                for (k, cells) in self.cells.iter_mut().enumerate() {
+                    let (f, j, i) = (k / (t * t), (k / t) % t, k % t);
+                    // The cell holding the texel's centre.
+                    let (ci, cj) = ((2 * i + 1) * res / (2 * t), (2 * j + 1) * res / (2 * t));
+                    let c = (f * res + cj) * res + ci;
+                    cells[n] = c as u16; // at most 6 * 8 * 8 cells
+                    let o = f64::from(texels.solid_angle[k % (t * t)]);
+                    solid_angle[c] += o;
+                    centroid[c] += texels.dirs[k].as_dvec3() * o;
+                }
+                FootprintGrid {
+                    solid_angle,
+                    dirs: centroid.iter().map(|d| d.normalize_or_zero().as_vec3()).collect(),
+                    weight: vec![0.0; 6 * res * res],
+                    radiance: vec![glam::DVec3::ZERO; 6 * res * res],
+                    share: vec![0.0; 6 * res * res],
+                }
+            })
+            .collect();
     }
 }
 
@@ -380,16 +418,7 @@ impl FootprintFitter {
     /// skipped. `None` when no sample is valid.
     pub fn fit(&mut self, samples: &[Sample]) -> Option<Sh9> {
         if self.grids.is_empty() {
-            self.grids = FOOTPRINT_GRIDS
-                .iter()
-                .map(|&res| FootprintGrid {
-                    res,
-                    geometry: CubeGeometry::new(res),
-                    weight: vec![0.0; 6 * res * res],
-                    radiance: vec![glam::DVec3::ZERO; 6 * res * res],
-                    share: vec![0.0; 6 * res * res],
-                })
-                .collect();
+            self.build();
         }
         for g in &mut self.grids {
             g.weight.fill(0.0);
@@ -398,11 +427,10 @@ impl FootprintFitter {
         for s in samples.iter().filter(|s| sample_is_valid(s)) {
             let Some((f, sc, tc)) = crate::cubemap::try_dir_to_face(s.dir) else { continue };
             let w = s.footprint_sr * s.reliability;
-            let mut cells = [0u16; FOOTPRINT_GRIDS.len()];
-            for (g, cell) in self.grids.iter_mut().zip(&mut cells) {
-                let c = g.cell(f as usize, sc, tc);
-                g.weight[c] += f64::from(w);
-                *cell = c as u16; // at most 6 * 8 * 8 cells
+            let (i, j) = crate::cubemap::face_texel(sc, tc, FOOTPRINT_TEXELS);
+            let cells = self.cells[(f as usize * FOOTPRINT_TEXELS + j) * FOOTPRINT_TEXELS + i];
+            for (g, &c) in self.grids.iter_mut().zip(&cells) {
+                g.weight[usize::from(c)] += f64::from(w);
             }
             self.placed.push(Placed { cells, light: s.radiance * w, dir: s.dir });
         }
@@ -411,9 +439,8 @@ impl FootprintFitter {
         }
         let share = 1.0 / self.grids.len() as f64;
         for g in &mut self.grids {
-            let per_face = g.res * g.res;
-            for (c, (sh, &sum)) in g.share.iter_mut().zip(&g.weight).enumerate() {
-                *sh = if sum > 0.0 { f64::from(g.geometry.solid_angle[c % per_face]) * share / sum } else { 0.0 };
+            for ((sh, &sum), &o) in g.share.iter_mut().zip(&g.weight).zip(&g.solid_angle) {
+                *sh = if sum > 0.0 { o * share / sum } else { 0.0 };
             }
         }
         let mut acc = [glam::DVec3::ZERO; 9];
@@ -446,16 +473,16 @@ impl FootprintFitter {
                 if sum > 0.0 {
                     continue;
                 }
-                let u = g.geometry.dirs[c];
+                let u = g.dirs[c];
                 let mut best = (f32::NEG_INFINITY, usize::MAX);
                 for (m, &wm) in g.weight.iter().enumerate() {
-                    let cos = u.dot(g.geometry.dirs[m]);
+                    let cos = u.dot(g.dirs[m]);
                     if wm > 0.0 && cos > best.0 {
                         best = (cos, m);
                     }
                 }
                 let Some(&wn) = g.weight.get(best.1) else { continue };
-                let l = g.radiance[best.1] / wn * (f64::from(g.geometry.solid_angle[c % (g.res * g.res)]) * share);
+                let l = g.radiance[best.1] / wn * (g.solid_angle[c] * share);
                 for (a, yk) in acc.iter_mut().zip(basis(u)) {
                     *a += l * f64::from(yk);
                 }
@@ -486,7 +513,9 @@ pub const VORONOI_GRID_RES: usize = 48;
 /// Measured on the ten shared maps, 8 arrangements of the devices each,
 /// against composing a 128 px cubemap and projecting it (docs/results.md,
 /// scene-driven estimation): the same mean worst SH irradiance error
-/// (lower on 5 of 10 maps), 6 to 11 times faster in one run.
+/// (lower on 5 of 10 maps) from the same subset of pixels; with pooled
+/// samples higher than [`FootprintFitter`] (mean 0.0912 against 0.0749),
+/// which replaced it in plans. Kept for comparison.
 #[derive(Debug)]
 pub struct ShFitter {
     /// Face resolution of the direction grid.
