@@ -71,9 +71,6 @@ pub enum SampleOrder {
 }
 
 impl SampleOrder {
-    /// Every order, in declaration order.
-    pub const ALL: [SampleOrder; 3] = [SampleOrder::CentreFirst, SampleOrder::Stratified, SampleOrder::Pooled];
-
     /// The order's name, as in JSON and on the command line.
     #[must_use]
     pub fn name(self) -> &'static str {
@@ -110,6 +107,11 @@ pub struct SamplingStats {
     /// Ball pixels skipped because their value was not finite or negative
     /// (never emitted; a sanitised image has none).
     pub rejected_bad_value: usize,
+    /// Under [`SampleOrder::Pooled`]: ball pixels not taken that no pool
+    /// reached (not connected to a taken pixel over the ball's image), so in
+    /// no sample. Zero for the other orders, whose untaken pixels are
+    /// `footprint - emitted - rejected_bad_value`.
+    pub unpooled: usize,
 }
 
 /// Errors of [`sample_view`].
@@ -320,7 +322,8 @@ fn pooled(
     let mut sums = vec![(DVec3::ZERO, DVec3::ZERO, 0.0f64, false); taken];
     for (c, &p) in cands.iter().zip(&pool) {
         if p == NONE {
-            continue; // not connected to any taken pixel: dropped, as under a subset
+            stats.unpooled += 1; // not connected to any taken pixel
+            continue;
         }
         let w = f64::from(c.footprint);
         let e = &mut sums[p as usize];

@@ -108,7 +108,7 @@ fn pooled_samples_keep_every_ball_pixels_light() {
     let (sub, _) = sample_view(&img, &meta, &opts(300, SampleOrder::Stratified)).expect("sample");
     let (pooled, st) = sample_view(&img, &meta, &opts(300, SampleOrder::Pooled)).expect("sample");
     assert_eq!(pooled.len(), 300);
-    assert_eq!((st.emitted, st.footprint), (300, st_all.footprint));
+    assert_eq!((st.emitted, st.footprint, st.unpooled), (300, st_all.footprint, 0));
     // Every ball pixel's footprint and light is in exactly one sample: the
     // sums over the pooled samples are those over every pixel.
     let footprint = |s: &[gleam_core::sampling::Sample]| s.iter().map(|x| f64::from(x.footprint_sr)).sum::<f64>();

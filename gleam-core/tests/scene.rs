@@ -326,15 +326,15 @@ fn footprint_sh_fit_follows_a_rotation_and_a_bright_light() {
     let b = fitter.fit(&dirs.iter().map(|&d| sample(rot * d, f(d))).collect::<Vec<_>>()).expect("fits");
     // A bright light's samples share their cells' solid angles by count:
     // at 8 px faces about 8 samples a cell, so one more or less moves a
-    // share by about 12 %, a few percent once averaged over the seven grids
-    // (measured 2.3e-2). A wrong basis or face would move it by far more.
+    // share by about 12 %, much less once averaged over the seven grids
+    // (measured 6.4e-3). A wrong basis or face would move it by far more.
     let worst = worst_rel(&a, &b, rot);
     println!("rotated samples: worst relative irradiance difference {worst:.2e}");
-    assert!(worst < 0.04, "{worst}");
+    assert!(worst < 0.02, "{worst}");
     let truth = projection_of(f);
     let err = worst_rel(&a, &truth, gleam_core::glam::Quat::IDENTITY);
     println!("bright light: worst relative irradiance difference from the projection {err:.2e}");
-    assert!(err < 0.04, "{err}");
+    assert!(err < 0.02, "{err}"); // measured 9.8e-3
     let found = light_from_sh(&a).expect("a light");
     let angle = found.direction.dot(light).clamp(-1.0, 1.0).acos().to_degrees();
     assert!(angle < 1.0, "{angle}");
@@ -356,7 +356,7 @@ fn footprint_sh_fit_fills_what_no_sample_saw() {
     // A constant over the upper hemisphere only: the whole sphere is that
     // constant once filled (L00 exactly). A cell the horizon cuts keeps all
     // its solid angle at its samples' directions, above the horizon, which
-    // tilts the irradiance up by a few percent (measured 2.0e-2).
+    // tilts the irradiance up by a few percent (measured 2.2e-2).
     let c: Vec<_> = fibonacci_sphere(3000).into_iter().filter(|d| d.y > 0.05).map(|d| sample(d, Vec3::splat(2.0))).collect();
     let fit = FootprintFitter::new().fit(&c).expect("fits");
     let l00 = fit.coeffs[0].x / (2.0 * 0.282_095 * 4.0 * std::f32::consts::PI);

@@ -278,6 +278,9 @@ pub fn format_report(r: &UnwrapReport) -> String {
             v.sampling.clipped,
             v.sanitized.total()
         );
+        if v.sampling.unpooled > 0 {
+            let _ = writeln!(s, "view {k}: {} ball pixels joined no pooled sample (not connected to a taken pixel)", v.sampling.unpooled);
+        }
     }
     let st = &r.store;
     let _ = writeln!(
