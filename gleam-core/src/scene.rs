@@ -334,7 +334,8 @@ pub const FOOTPRINT_TEXELS: usize = 32;
 /// footprints tile what each view saw. Measured on the ten shared maps, 8
 /// arrangements of the devices each (docs/results.md, scene-driven
 /// estimation): lower worst SH irradiance error than composing a 128 px
-/// cubemap and projecting it on 9 of 10 maps. Reuses its buffers.
+/// cubemap and projecting it on 9 of 10 maps (mean 0.0748 against 0.1103),
+/// on 7 of 10 on turns not used to choose it. Reuses its buffers.
 #[derive(Debug, Default)]
 pub struct FootprintFitter {
     /// One per resolution of [`FOOTPRINT_GRIDS`].
@@ -514,7 +515,7 @@ pub const VORONOI_GRID_RES: usize = 48;
 /// against composing a 128 px cubemap and projecting it (docs/results.md,
 /// scene-driven estimation): the same mean worst SH irradiance error
 /// (lower on 5 of 10 maps) from the same subset of pixels; with pooled
-/// samples higher than [`FootprintFitter`] (mean 0.0912 against 0.0749),
+/// samples higher than [`FootprintFitter`] (mean 0.0912 against 0.0748),
 /// which replaced it in plans. Kept for comparison.
 #[derive(Debug)]
 pub struct ShFitter {
