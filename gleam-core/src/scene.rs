@@ -438,10 +438,10 @@ impl FootprintFitter {
         if self.placed.is_empty() {
             return None;
         }
-        let share = 1.0 / self.grids.len() as f64;
+        let per_grid = 1.0 / self.grids.len() as f64;
         for g in &mut self.grids {
             for ((sh, &sum), &o) in g.share.iter_mut().zip(&g.weight).zip(&g.solid_angle) {
-                *sh = if sum > 0.0 { o * share / sum } else { 0.0 };
+                *sh = if sum > 0.0 { o * per_grid / sum } else { 0.0 };
             }
         }
         let mut acc = [glam::DVec3::ZERO; 9];
@@ -483,7 +483,7 @@ impl FootprintFitter {
                     }
                 }
                 let Some(&wn) = g.weight.get(best.1) else { continue };
-                let l = g.radiance[best.1] / wn * (g.solid_angle[c] * share);
+                let l = g.radiance[best.1] / wn * (g.solid_angle[c] * per_grid);
                 for (a, yk) in acc.iter_mut().zip(basis(u)) {
                     *a += l * f64::from(yk);
                 }

@@ -209,42 +209,63 @@ fn voronoi_sh_fit_matches_the_projection() {
     assert!(fitter.fit(&[bad]).is_none());
 }
 
-#[test]
-fn voronoi_sh_fit_follows_a_rotation_and_a_bright_light() {
-    use gleam_core::scene::{light_from_sh, ShFitter};
-    // A bright direction over a dim room; the same samples rotated: the
-    // fitted irradiance rotates with them, and the light's direction is found.
+/// A bright direction over a dim room.
+const BRIGHT: fn(Vec3) -> Vec3 = |d| {
     let light = Vec3::new(0.3, 0.8, -0.52).normalize();
-    let f = |d: Vec3| Vec3::splat(0.2) + Vec3::new(30.0, 28.0, 25.0) * (40.0 * (d.dot(light) - 1.0)).exp();
+    Vec3::splat(0.2) + Vec3::new(30.0, 28.0, 25.0) * (40.0 * (d.dot(light) - 1.0)).exp()
+};
+
+/// [`BRIGHT`] fitted by `fit` from 3000 even samples, and from the same
+/// samples rotated: the worst relative difference of the two irradiances
+/// (the rotated one read at the rotated normal, relative to the first), the
+/// first fit, and how far its light is from the true light, degrees.
+fn bright_light_fits(fit: &mut dyn FnMut(&[Sample]) -> Option<Sh9>) -> (f32, Sh9, f32) {
+    let light = Vec3::new(0.3, 0.8, -0.52).normalize();
     let rot = gleam_core::glam::Quat::from_axis_angle(Vec3::new(1.0, 2.0, -0.5).normalize(), 1.1);
     let dirs = fibonacci_sphere(3000);
-    let mut fitter = ShFitter::new();
-    let a = fitter.fit(&dirs.iter().map(|&d| sample(d, f(d))).collect::<Vec<_>>()).expect("fits");
-    let b = fitter.fit(&dirs.iter().map(|&d| sample(rot * d, f(d))).collect::<Vec<_>>()).expect("fits");
+    let a = fit(&dirs.iter().map(|&d| sample(d, BRIGHT(d))).collect::<Vec<_>>()).expect("fits");
+    let b = fit(&dirs.iter().map(|&d| sample(rot * d, BRIGHT(d))).collect::<Vec<_>>()).expect("fits");
     let mut worst = 0.0f32;
     for n in fibonacci_sphere(200) {
         let (ea, eb) = (a.irradiance(n), b.irradiance(rot * n));
         worst = worst.max(((ea - eb).abs() / ea).max_element());
     }
     println!("rotated samples: worst relative irradiance difference {worst:.2e}");
-    assert!(worst < 0.02, "{worst}");
-    let found = light_from_sh(&a).expect("a light");
+    let found = gleam_core::scene::light_from_sh(&a).expect("a light");
     let angle = found.direction.dot(light).clamp(-1.0, 1.0).acos().to_degrees();
     println!("light direction off by {angle:.2} degrees");
+    (worst, a, angle)
+}
+
+/// `fit` of samples of the upper hemisphere only (radiance `1 + y`): its
+/// irradiance must be finite and positive everywhere (checked here).
+fn half_seen_fit(fit: &mut dyn FnMut(&[Sample]) -> Option<Sh9>) -> Sh9 {
+    let s: Vec<_> = fibonacci_sphere(3000).into_iter().filter(|d| d.y > 0.05).map(|d| sample(d, Vec3::splat(1.0 + d.y))).collect();
+    let sh = fit(&s).expect("fits");
+    for n in fibonacci_sphere(100) {
+        let e = sh.irradiance(n);
+        assert!(e.is_finite() && e.min_element() > 0.0, "at {n}: {e}");
+    }
+    sh
+}
+
+#[test]
+fn voronoi_sh_fit_follows_a_rotation_and_a_bright_light() {
+    use gleam_core::scene::ShFitter;
+    // The same samples rotated: the fitted irradiance rotates with them, and
+    // the light's direction is found.
+    let mut fitter = ShFitter::new();
+    let (worst, _, angle) = bright_light_fits(&mut |s| fitter.fit(s));
+    assert!(worst < 0.02, "{worst}");
     assert!(angle < 1.0, "{angle}");
 }
 
 #[test]
 fn voronoi_sh_fit_fills_what_no_sample_saw() {
     use gleam_core::scene::ShFitter;
-    // Samples of the upper hemisphere only: the lower one takes the radiance
-    // of the nearest samples (the horizon), as a composed map's fill would.
-    let s: Vec<_> = fibonacci_sphere(3000).into_iter().filter(|d| d.y > 0.05).map(|d| sample(d, Vec3::splat(1.0 + d.y))).collect();
-    let fit = ShFitter::new().fit(&s).expect("fits");
-    for n in fibonacci_sphere(100) {
-        let e = fit.irradiance(n);
-        assert!(e.is_finite() && e.min_element() > 0.0, "at {n}: {e}");
-    }
+    // The lower hemisphere takes the radiance of the nearest samples (the
+    // horizon), as a composed map's fill would.
+    let fit = half_seen_fit(&mut |s| ShFitter::new().fit(s));
     // Looking down the irradiance is at least that of a uniform 1.0 horizon.
     assert!(fit.irradiance(-Vec3::Y).x > 0.9 * std::f32::consts::PI, "{}", fit.irradiance(-Vec3::Y));
 }
@@ -316,28 +337,18 @@ fn footprint_sh_fit_counts_overlapping_views_once_and_the_reliable_one_more() {
 
 #[test]
 fn footprint_sh_fit_follows_a_rotation_and_a_bright_light() {
-    use gleam_core::scene::{light_from_sh, FootprintFitter};
-    let light = Vec3::new(0.3, 0.8, -0.52).normalize();
-    let f = |d: Vec3| Vec3::splat(0.2) + Vec3::new(30.0, 28.0, 25.0) * (40.0 * (d.dot(light) - 1.0)).exp();
-    let rot = gleam_core::glam::Quat::from_axis_angle(Vec3::new(1.0, 2.0, -0.5).normalize(), 1.1);
-    let dirs = fibonacci_sphere(3000);
-    let mut fitter = FootprintFitter::new();
-    let a = fitter.fit(&dirs.iter().map(|&d| sample(d, f(d))).collect::<Vec<_>>()).expect("fits");
-    let b = fitter.fit(&dirs.iter().map(|&d| sample(rot * d, f(d))).collect::<Vec<_>>()).expect("fits");
+    use gleam_core::scene::FootprintFitter;
     // A bright light's samples share their cells' solid angles by count:
     // at 8 px faces about 8 samples a cell, so one more or less moves a
     // share by about 12 %, much less once averaged over the seven grids
     // (measured 6.4e-3). A wrong basis or face would move it by far more.
-    let worst = worst_rel(&a, &b, rot);
-    println!("rotated samples: worst relative irradiance difference {worst:.2e}");
+    let mut fitter = FootprintFitter::new();
+    let (worst, a, angle) = bright_light_fits(&mut |s| fitter.fit(s));
     assert!(worst < 0.02, "{worst}");
-    let truth = projection_of(f);
-    let err = worst_rel(&a, &truth, gleam_core::glam::Quat::IDENTITY);
+    assert!(angle < 1.0, "{angle}");
+    let err = worst_rel(&a, &projection_of(BRIGHT), gleam_core::glam::Quat::IDENTITY);
     println!("bright light: worst relative irradiance difference from the projection {err:.2e}");
     assert!(err < 0.02, "{err}"); // measured 9.8e-3
-    let found = light_from_sh(&a).expect("a light");
-    let angle = found.direction.dot(light).clamp(-1.0, 1.0).acos().to_degrees();
-    assert!(angle < 1.0, "{angle}");
 }
 
 #[test]
@@ -345,12 +356,7 @@ fn footprint_sh_fit_fills_what_no_sample_saw() {
     use gleam_core::scene::FootprintFitter;
     // The upper hemisphere only: the cells below take the nearest reached
     // cell's mean (the horizon's), as a composed map's fill would.
-    let s: Vec<_> = fibonacci_sphere(3000).into_iter().filter(|d| d.y > 0.05).map(|d| sample(d, Vec3::splat(1.0 + d.y))).collect();
-    let fit = FootprintFitter::new().fit(&s).expect("fits");
-    for n in fibonacci_sphere(100) {
-        let e = fit.irradiance(n);
-        assert!(e.is_finite() && e.min_element() > 0.0, "at {n}: {e}");
-    }
+    let fit = half_seen_fit(&mut |s| FootprintFitter::new().fit(s));
     let down = fit.irradiance(-Vec3::Y).x;
     assert!(down > 0.9 * std::f32::consts::PI && down < 1.5 * std::f32::consts::PI, "{down}");
     // A constant over the upper hemisphere only: the whole sphere is that

@@ -440,11 +440,11 @@ fn main() -> Result<()> {
             println!("| scene | lighting | samples | plan ms | full ms | full + GGX ms | speed-up vs full | error | plan | full | plan lower or equal |");
             println!("|---|---|---|---|---|---|---|---|---|---|---|");
             for r in &rows {
-                let lower = r.plan_errors.iter().zip(&r.full_errors).filter(|(p, f)| p <= f).count();
+                let lower = gleam_sim::scenebench::lower_or_equal(&r.plan_errors, &r.full_errors);
                 println!(
                     "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1}x | {} | {:.4} | {:.4} | {lower} of {} |",
                     r.scene,
-                    if r.dynamic { "dynamic" } else { "static" },
+                    r.lighting(),
                     r.samples,
                     r.plan_ms,
                     r.full_ms,
@@ -456,13 +456,12 @@ fn main() -> Result<()> {
                     r.plan_errors.len()
                 );
             }
-            for r in rows.iter().filter(|r| r.full_plan_sampling_error.is_some()) {
-                let e = r.full_plan_sampling_error.unwrap_or(f64::NAN);
-                let lower = r.plan_errors.iter().zip(&r.full_plan_sampling_errors).filter(|(p, f)| p <= f).count();
+            for (r, e) in rows.iter().filter_map(|r| r.full_plan_sampling_error.map(|e| (r, e))) {
+                let lower = gleam_sim::scenebench::lower_or_equal(&r.plan_errors, &r.full_plan_sampling_errors);
                 println!(
                     "{} ({}): the plan samples in order {}; the full pipeline given those samples instead: {} {e:.4} (plan lower or equal in {lower} of {})",
                     r.scene,
-                    if r.dynamic { "dynamic" } else { "static" },
+                    r.lighting(),
                     r.sample_order,
                     r.error_kind,
                     r.full_plan_sampling_errors.len()

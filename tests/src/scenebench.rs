@@ -100,6 +100,24 @@ pub struct Row {
     pub omitted: Vec<String>,
 }
 
+impl Row {
+    /// "static" or "dynamic".
+    #[must_use]
+    pub fn lighting(&self) -> &'static str {
+        if self.dynamic {
+            "dynamic"
+        } else {
+            "static"
+        }
+    }
+}
+
+/// On how many turns `plan` is lower than or equal to `other`.
+#[must_use]
+pub fn lower_or_equal(plan: &[f64], other: &[f64]) -> usize {
+    plan.iter().zip(other).filter(|(p, o)| p <= o).count()
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
