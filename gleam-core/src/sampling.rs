@@ -60,13 +60,21 @@ pub enum SampleOrder {
     /// The stratified subset, with every ball pixel it does not take pooled
     /// into the taken pixel nearest it in steps over the ball's image (a
     /// breadth-first walk from all taken pixels at once, four neighbours a
-    /// step): each sample is then the footprint-weighted mean radiance of its
-    /// pixels, its direction their footprint-weighted mean, its footprint
-    /// their summed footprint. As a sensor with fewer, larger pixels records,
-    /// every pixel's light reaches some sample, where a subset keeps or drops
-    /// a small bright source by chance: better for irradiance (what a matte
-    /// scene needs, [`crate::scene`]), worse for a detailed map (a sample
-    /// averages about `footprint / budget` pixels).
+    /// step). Each sample is then its pixels' footprint-weighted mean
+    /// radiance, and its footprint their summed footprint. Its direction and
+    /// reliability are its pixels' means weighted by footprint and
+    /// luminance: where the pool's light comes from, and how reliable it is
+    /// there (so a small bright source keeps its own direction and score,
+    /// and the pool's first moment of luminance, what irradiance's band 1 is
+    /// made of, is exact; a black pool takes the footprint-weighted mean
+    /// direction and its taken pixel's score). As a sensor with fewer,
+    /// larger pixels records, every pixel's light reaches some sample, where
+    /// a subset keeps or drops a small bright source by chance: better for
+    /// irradiance (what a matte scene needs, [`crate::scene`]), worse for a
+    /// detailed map (a sample averages about `footprint / budget` pixels).
+    /// Measured (docs/results.md, scene-driven estimation, ten maps): mean
+    /// SH irradiance error 0.0558 with these means, 0.0671 with the
+    /// footprint-weighted direction and the taken pixel's score.
     Pooled,
 }
 
@@ -318,38 +326,64 @@ fn pooled(
             }
         }
     }
-    // Footprint-weighted sums per pool, in f64.
-    let mut sums = vec![(DVec3::ZERO, DVec3::ZERO, 0.0f64, false); taken];
+    // Per pool, in f64: what its pixels sum to, each weighted by its
+    // footprint `w` (and, for where its light comes from, by luminance too).
+    #[derive(Clone, Copy, Default)]
+    struct Pool {
+        /// `Σ w L`.
+        radiance: DVec3,
+        /// `Σ w lum d`.
+        lum_dir: DVec3,
+        /// `Σ w d`, for a black pool.
+        dir: DVec3,
+        /// `Σ w lum r`.
+        lum_reliability: f64,
+        /// `Σ w lum`.
+        lum: f64,
+        /// `Σ w`.
+        footprint: f64,
+        /// Some pixel was clipped.
+        clipped: bool,
+    }
+    let mut sums = vec![Pool::default(); taken];
     for (c, &p) in cands.iter().zip(&pool) {
         if p == NONE {
             stats.unpooled += 1; // not connected to any taken pixel
             continue;
         }
         let w = f64::from(c.footprint);
+        let px = image.pixels[c.index];
+        let lw = w * f64::from(crate::geom::luminance(px).max(0.0));
         let e = &mut sums[p as usize];
-        e.0 += image.pixels[c.index].as_dvec3() * w;
-        e.1 += c.dir.as_dvec3() * w;
-        e.2 += w;
-        e.3 |= image.is_clipped(c.index);
+        e.radiance += px.as_dvec3() * w;
+        e.lum_dir += c.dir.as_dvec3() * lw;
+        e.dir += c.dir.as_dvec3() * w;
+        e.lum_reliability += f64::from(options.reliability.score(c.dev, dev_floor)) * lw;
+        e.lum += lw;
+        e.footprint += w;
+        e.clipped |= image.is_clipped(c.index);
     }
     cands[..taken]
         .iter()
         .zip(&sums)
-        .map(|(c, &(rad, dir, w, clipped))| {
-            stats.clipped += usize::from(clipped);
-            let (radiance, dir) = if w > 0.0 {
-                ((rad / w).as_vec3(), dir.try_normalize().map_or(c.dir, |d| d.as_vec3()))
+        .map(|(c, e)| {
+            stats.clipped += usize::from(e.clipped);
+            let own = options.reliability.score(c.dev, dev_floor);
+            let (radiance, dir, reliability) = if e.footprint > 0.0 {
+                let dir = e.lum_dir.try_normalize().or_else(|| e.dir.try_normalize()).map_or(c.dir, |d| d.as_vec3());
+                let reliability = if e.lum > 0.0 { (e.lum_reliability / e.lum) as f32 } else { own };
+                ((e.radiance / e.footprint).as_vec3(), dir, reliability.max(crate::reliability::MIN_RELIABILITY))
             } else {
-                (image.pixels[c.index], c.dir)
+                (image.pixels[c.index], c.dir, own)
             };
             Sample {
                 dir,
                 radiance,
-                reliability: options.reliability.score(c.dev, dev_floor),
-                footprint_sr: (w as f32).clamp(1e-12, 4.0 * std::f32::consts::PI),
+                reliability,
+                footprint_sr: (e.footprint as f32).clamp(1e-12, 4.0 * std::f32::consts::PI),
                 timestamp_ms: meta.timestamp_ms,
                 source: options.source,
-                clipped,
+                clipped: e.clipped,
             }
         })
         .collect()

@@ -300,49 +300,68 @@ impl Plan {
     }
 }
 
-/// Face resolutions of the grids over which [`FootprintFitter`] averages
-/// its cell normalisation: every one from 2 to 8 (texels of 45° to 11°).
+/// Face resolutions of the grids on which [`FootprintFitter`] finds what the
+/// samples saw: every one from 2 to 8 (texels of 45° to 11°).
 pub const FOOTPRINT_GRIDS: [usize; 7] = [2, 3, 4, 5, 6, 7, 8];
 
 /// Face resolution of the texels the cells of [`FootprintFitter`]'s grids
 /// are made of: a cell is the texels of this resolution whose centres fall
 /// in it (so one lookup places a sample in every grid), its solid angle
-/// theirs.
+/// and integrals theirs.
 pub const FOOTPRINT_TEXELS: usize = 32;
+
+/// The least [`FootprintFitter`]'s reliability density may be, as a
+/// fraction of its mean: keeps a weight finite where the order-1 density
+/// nears zero (about the last 18° around one view's antipode, which that
+/// view barely sees).
+pub const DENSITY_FLOOR: f64 = 0.05;
 
 /// SH from the samples directly by footprint quadrature, without a
 /// cubemap, the fit of SH-only plans:
 ///
-/// `L_k ≈ (1/G) Σ_g [ Σ_{c ∈ g, S_c > 0} (Ω_c / S_c) Σ_{i ∈ c} w_i L_i Y_k(d_i)
-///                   + Σ_{c ∈ g, S_c = 0} Ω_c L̄_{n(c)} Y_k(u_c) ]`
+/// `L_k ≈ Σ_i w_i L_i Y_k(d_i) + (1/G) Σ_g Σ_{c ∈ g unreached} a_g Ω_c L̄_{n(c)} Y_k(u_c)`, with
+/// `w_i = f_i r_i / P(d_i)`, `P(d) = Σ_{k<4} p_k Y_k(d)`, `p = M⁻¹ R`,
+/// `R_k = Σ_j f_j r_j Y_k(d_j)`, `M_jk = (1/G) Σ_g Σ_{c ∈ g reached} ∫_c Y_j Y_k` (j, k < 4).
 ///
-/// over the `G` cube grids of [`FOOTPRINT_GRIDS`]. A sample `i` (direction
-/// `d_i`, radiance `L_i`) weighs `w_i = f_i r_i`, its footprint `f_i` (the
-/// solid angle its pixels saw) times its reliability `r_i`. `S_c = Σ_{i ∈ c}
-/// w_i` over the samples whose direction falls in cell `c`, of solid angle
-/// `Ω_c`: each cell's samples share its solid angle in proportion to their
-/// weights, so where views overlap no direction counts twice, and the more
-/// reliable view counts more. Each sample keeps its own direction in
-/// `Y_k(d_i)`. A cell no sample reached takes the mean radiance
-/// `L̄ = Σ w L / S` of the nearest reached cell of its grid (by the angle
-/// between centres `u`), as a nearest fill would. Averaging over grids of
-/// several resolutions makes the partition soft: one grid's cell edges
-/// decide how a sample at a view's edge shares its solid angle, several
-/// grids average that out.
+/// * A sample `i` (direction `d_i`, radiance `L_i`) stands for its
+///   footprint `f_i`, the solid angle its pixels saw. Pooled samples
+///   ([`crate::sampling::SampleOrder::Pooled`]) tile what each view saw,
+///   so each view alone is a quadrature of what it saw.
+/// * Where views (or frames) overlap, each direction is shared by
+///   reliability: a sample keeps the fraction `r_i / P(d_i)` of its
+///   footprint, `P` the summed reliability of every list that sees `d_i`.
+///   `P` is of order 1 in SH: exact for the default reliability,
+///   `r = cos²(dev / 2) = (1 + d·c) / 2` for a view from direction `c`, and
+///   for a uniform one; a smooth fit of any other. It is fitted to the
+///   samples' `f r` over what they saw: `R_k` is the projection of `f r`,
+///   which is zero where no sample is, so `P` solves `M p = R` with `M` the
+///   Gram matrix of the order-1 basis over the reached cells (averaged over
+///   the grids [`FOOTPRINT_GRIDS`]); with the whole sphere seen, `M = I` and
+///   `p = R`. `P` is floored at [`DENSITY_FLOOR`] of its mean.
+/// * So overlapping views count once and the more reliable one counts more,
+///   without sharing out cells: a partition into cells weighs a cell's
+///   samples by the cell's mean reliability, which leans each cell's light
+///   towards where reliability is high (the fit this replaced, on cells of 2
+///   to 8 px faces, had apartment's vertical band 1 % of `L00` too high,
+///   docs/results.md).
+/// * What no sample saw: on each grid `g`, the cells no sample direction
+///   fell in take the mean radiance `L̄ = Σ w L / Σ w` of the nearest
+///   reached cell (by the angle between centres `u`), as a nearest fill
+///   would, spread so that they make up what the weights leave of the
+///   sphere: `a_g = max(0, 4π − Σ_i w_i) / Σ_{c unreached} Ω_c`.
 ///
-/// Made for pooled samples ([`crate::sampling::SampleOrder::Pooled`]), whose
-/// footprints tile what each view saw. Measured on the ten shared maps, 8
-/// arrangements of the devices each (docs/results.md, scene-driven
-/// estimation): lower worst SH irradiance error than composing a 128 px
-/// cubemap and projecting it on 9 of 10 maps (mean 0.0748 against 0.1103),
-/// on 7 of 10 on turns not used to choose it. Reuses its buffers.
+/// Measured on the ten shared maps, 8 arrangements of the devices each
+/// (docs/results.md, scene-driven estimation): lower worst SH irradiance
+/// error than composing a 128 px cubemap and projecting it, on every map.
+/// Reuses its buffers.
 #[derive(Debug, Default)]
 pub struct FootprintFitter {
     /// One per resolution of [`FOOTPRINT_GRIDS`].
     grids: Vec<FootprintGrid>,
     /// Per texel of [`FOOTPRINT_TEXELS`]: its cell in each grid.
     cells: Vec<[u16; FOOTPRINT_GRIDS.len()]>,
-    /// Per valid sample: its cell in each grid, and `w_i L_i` and `d_i`.
+    /// Per valid sample: its cell in each grid, what its weight is made of,
+    /// and later its weighted light (the fill needs the cells' radiance).
     placed: Vec<Placed>,
 }
 
@@ -351,10 +370,12 @@ pub struct FootprintFitter {
 struct Placed {
     /// Its cell in each grid (at most 6 * 8 * 8).
     cells: [u16; FOOTPRINT_GRIDS.len()],
-    /// `w_i L_i`.
-    light: Vec3,
     /// `d_i`.
     dir: Vec3,
+    /// `L_i`, then `w_i L_i` once weighed.
+    light: Vec3,
+    /// `f_i r_i`.
+    footprint_reliability: f64,
 }
 
 /// One grid of [`FootprintFitter`].
@@ -365,13 +386,66 @@ struct FootprintGrid {
     /// Centre direction `u_c` of each cell (its texels' solid-angle-weighted
     /// mean direction).
     dirs: Vec<Vec3>,
-    /// `S_c`, per cell.
+    /// `∫_c Y_j Y_k` for j ≤ k < 4 (ten, row by row) of each cell, over its
+    /// texels.
+    gram: Vec<[f64; 10]>,
+    /// Whether a sample fell in each cell, then `Σ w` of its samples.
     weight: Vec<f64>,
-    /// `Σ w L`, per cell: summed only on a grid with a cell no sample
-    /// reached (for its fill).
+    /// `Σ w L`, per cell: summed only on a grid with an unreached cell (for
+    /// its fill).
     radiance: Vec<glam::DVec3>,
-    /// `Ω_c / (G S_c)` per reached cell: a sample's share of its cell.
-    share: Vec<f64>,
+}
+
+/// The order-1 basis products `Y_j Y_k`, j ≤ k < 4, at `d`.
+fn order1_products(d: Vec3) -> [f64; 10] {
+    let y = basis(d);
+    let mut out = [0.0; 10];
+    let mut n = 0;
+    for j in 0..4 {
+        for k in j..4 {
+            out[n] = f64::from(y[j]) * f64::from(y[k]);
+            n += 1;
+        }
+    }
+    out
+}
+
+/// Solves `m p = r` for the symmetric 4 x 4 `m` given as ten values j ≤ k, by
+/// Gaussian elimination with partial pivoting; `None` when `m` is (near)
+/// singular.
+#[allow(clippy::needless_range_loop)] // index loops mirror the elimination
+fn solve4(m: &[f64; 10], r: [f64; 4]) -> Option<[f64; 4]> {
+    let mut a = [[0.0f64; 5]; 4];
+    let mut n = 0;
+    for j in 0..4 {
+        for k in j..4 {
+            a[j][k] = m[n];
+            a[k][j] = m[n];
+            n += 1;
+        }
+        a[j][4] = r[j];
+    }
+    let scale = (0..4).map(|j| a[j][j].abs()).fold(0.0, f64::max);
+    for col in 0..4 {
+        let pivot = (col..4).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))?;
+        let size = a[pivot][col].abs();
+        if size.is_nan() || size <= 1e-9 * scale {
+            return None;
+        }
+        a.swap(col, pivot);
+        for row in col + 1..4 {
+            let f = a[row][col] / a[col][col];
+            for k in col..5 {
+                a[row][k] -= f * a[col][k];
+            }
+        }
+    }
+    let mut p = [0.0f64; 4];
+    for j in (0..4).rev() {
+        let s: f64 = (j + 1..4).map(|k| a[j][k] * p[k]).sum();
+        p[j] = (a[j][4] - s) / a[j][j];
+    }
+    p.iter().all(|v| v.is_finite()).then_some(p)
 }
 
 impl FootprintFitter {
@@ -386,6 +460,7 @@ impl FootprintFitter {
             .map(|(n, &res)| {
                 let mut solid_angle = vec![0.0f64; 6 * res * res];
                 let mut centroid = vec![glam::DVec3::ZERO; 6 * res * res];
+                let mut gram = vec![[0.0f64; 10]; 6 * res * res];
                 for (k, cells) in self.cells.iter_mut().enumerate() {
                     let (f, j, i) = (k / (t * t), (k / t) % t, k % t);
                     // The cell holding the texel's centre.
@@ -395,13 +470,16 @@ impl FootprintFitter {
                     let o = f64::from(texels.solid_angle[k % (t * t)]);
                     solid_angle[c] += o;
                     centroid[c] += texels.dirs[k].as_dvec3() * o;
+                    for (g, p) in gram[c].iter_mut().zip(order1_products(texels.dirs[k])) {
+                        *g += p * o;
+                    }
                 }
                 FootprintGrid {
                     solid_angle,
                     dirs: centroid.iter().map(|d| d.normalize_or_zero().as_vec3()).collect(),
+                    gram,
                     weight: vec![0.0; 6 * res * res],
                     radiance: vec![glam::DVec3::ZERO; 6 * res * res],
-                    share: vec![0.0; 6 * res * res],
                 }
             })
             .collect();
@@ -425,34 +503,58 @@ impl FootprintFitter {
             g.weight.fill(0.0);
         }
         self.placed.clear();
+        // Place the samples; the projection R of f r; the cells reached.
+        let mut density = [0.0f64; 4];
         for s in samples.iter().filter(|s| sample_is_valid(s)) {
             let Some((f, sc, tc)) = crate::cubemap::try_dir_to_face(s.dir) else { continue };
-            let w = s.footprint_sr * s.reliability;
             let (i, j) = crate::cubemap::face_texel(sc, tc, FOOTPRINT_TEXELS);
             let cells = self.cells[(f as usize * FOOTPRINT_TEXELS + j) * FOOTPRINT_TEXELS + i];
             for (g, &c) in self.grids.iter_mut().zip(&cells) {
-                g.weight[usize::from(c)] += f64::from(w);
+                g.weight[usize::from(c)] = 1.0;
             }
-            self.placed.push(Placed { cells, light: s.radiance * w, dir: s.dir });
+            let footprint_reliability = f64::from(s.footprint_sr) * f64::from(s.reliability);
+            for (r, y) in density.iter_mut().zip(basis(s.dir)) {
+                *r += footprint_reliability * f64::from(y);
+            }
+            self.placed.push(Placed { cells, dir: s.dir, light: s.radiance, footprint_reliability });
         }
         if self.placed.is_empty() {
             return None;
         }
+        // The order-1 density P over what was seen: M p = R.
         let per_grid = 1.0 / self.grids.len() as f64;
-        for g in &mut self.grids {
-            for ((sh, &sum), &o) in g.share.iter_mut().zip(&g.weight).zip(&g.solid_angle) {
-                *sh = if sum > 0.0 { o * per_grid / sum } else { 0.0 };
+        let mut gram = [0.0f64; 10];
+        for g in &self.grids {
+            for (w, cell) in g.weight.iter().zip(&g.gram) {
+                if *w > 0.0 {
+                    for (a, b) in gram.iter_mut().zip(cell) {
+                        *a += b * per_grid;
+                    }
+                }
             }
         }
+        let p = solve4(&gram, density).unwrap_or(density);
+        // The mean of P over the sphere is p_00 Y_00.
+        let floor = DENSITY_FLOOR * (p[0] * f64::from(basis(Vec3::Y)[0])).abs();
+        for g in &mut self.grids {
+            g.weight.fill(0.0);
+        }
         let mut acc = [glam::DVec3::ZERO; 9];
-        // The samples: each with its mean share Ω_c / S_c over the grids,
-        // summed in f32 lanes over blocks of 64 samples and the blocks in f64.
-        for block in self.placed.chunks(64) {
+        let mut total = 0.0f64;
+        // Summed in f32 lanes over blocks of 64 samples and the blocks in f64.
+        for block in self.placed.chunks_mut(64) {
             let mut lanes = [glam::Vec4::ZERO; 9];
-            for p in block {
-                let scale: f64 = self.grids.iter().zip(&p.cells).map(|(g, &c)| g.share[usize::from(c)]).sum();
-                let l = (p.light * scale as f32).extend(0.0);
-                for (a, yk) in lanes.iter_mut().zip(basis(p.dir)) {
+            for s in block {
+                let y = basis(s.dir);
+                let at: f64 = p.iter().zip(y).map(|(pk, yk)| pk * f64::from(yk)).sum();
+                let w = s.footprint_reliability / at.max(floor);
+                total += w;
+                for (g, &c) in self.grids.iter_mut().zip(&s.cells) {
+                    g.weight[usize::from(c)] += w;
+                }
+                s.light *= w as f32;
+                let l = s.light.extend(0.0);
+                for (a, yk) in lanes.iter_mut().zip(y) {
                     *a += l * yk;
                 }
             }
@@ -460,15 +562,19 @@ impl FootprintFitter {
                 *a += l.truncate().as_dvec3();
             }
         }
-        // The cells no sample reached: the nearest reached cell's mean (the
-        // cells' radiance sums are needed only for a grid with such cells).
+        // What no sample saw: the unreached cells of each grid make up what
+        // the weights leave of the sphere, at the nearest reached cell's
+        // mean (the cells' radiance sums are needed only then).
+        let unseen = (4.0 * std::f64::consts::PI - total).max(0.0);
         for (n, g) in self.grids.iter_mut().enumerate() {
-            if !g.weight.contains(&0.0) {
+            let empty: f64 = g.weight.iter().zip(&g.solid_angle).filter(|(w, _)| **w == 0.0).map(|(_, o)| o).sum();
+            if empty == 0.0 || unseen == 0.0 {
                 continue;
             }
+            let scale = unseen / empty * per_grid;
             g.radiance.fill(glam::DVec3::ZERO);
-            for p in &self.placed {
-                g.radiance[usize::from(p.cells[n])] += p.light.as_dvec3();
+            for s in &self.placed {
+                g.radiance[usize::from(s.cells[n])] += s.light.as_dvec3();
             }
             for (c, &sum) in g.weight.iter().enumerate() {
                 if sum > 0.0 {
@@ -483,7 +589,7 @@ impl FootprintFitter {
                     }
                 }
                 let Some(&wn) = g.weight.get(best.1) else { continue };
-                let l = g.radiance[best.1] / wn * (g.solid_angle[c] * per_grid);
+                let l = g.radiance[best.1] / wn * (g.solid_angle[c] * scale);
                 for (a, yk) in acc.iter_mut().zip(basis(u)) {
                     *a += l * f64::from(yk);
                 }

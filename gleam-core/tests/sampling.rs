@@ -127,10 +127,15 @@ fn pooled_samples_keep_every_ball_pixels_light() {
     }
     // Pools are the pixels nearest each taken one: each pooled direction is
     // near its stratified sample's (a pool spans a few pixels, about
-    // sqrt(footprint / budget)), and the reliabilities are the same.
+    // sqrt(footprint / budget)), and so is its reliability (a mean of its
+    // pixels' scores).
     let worst = sub.iter().zip(&pooled).map(|(a, b)| angle_between(a.dir, b.dir)).fold(0.0f32, f32::max);
     assert!(worst < 0.5, "a pooled direction is {worst} rad from its taken pixel's");
-    assert!(sub.iter().zip(&pooled).all(|(a, b)| a.reliability == b.reliability));
+    let (rlo, rhi) = all.iter().fold((f32::MAX, 0.0f32), |(l, h), s| (l.min(s.reliability), h.max(s.reliability)));
+    let worst_r = sub.iter().zip(&pooled).map(|(a, b)| (a.reliability - b.reliability).abs()).fold(0.0f32, f32::max);
+    println!("pooled reliability at most {worst_r:.3} from the taken pixel's");
+    assert!(worst_r < 0.25, "{worst_r}");
+    assert!(pooled.iter().all(|p| p.reliability >= rlo * 0.9999 && p.reliability <= rhi * 1.0001));
 }
 
 #[test]
@@ -163,6 +168,49 @@ fn a_pooled_sample_with_a_clipped_pixel_is_clipped() {
     let (s, st) = sample_view(&img, &meta, &opts(50, SampleOrder::Pooled)).expect("sample");
     assert_eq!(s.iter().filter(|x| x.clipped).count(), 1, "the one pool holding the clipped pixel");
     assert_eq!(st.clipped, 1);
+}
+
+#[test]
+fn a_pooled_small_bright_source_keeps_its_direction_and_score() {
+    // One bright pixel in a dim ball, out towards the rim where the score
+    // falls fast: its pool's direction is where the pool's light comes
+    // from, the bright pixel's (the footprint-weighted mean would be the
+    // pool's middle, about half a pool away), and its score the pixel's
+    // (the pool's taken pixel is elsewhere in the pool).
+    let meta = view(25.0, 10.0, 0.3);
+    let j = 125;
+    let brightest = |s: &[gleam_core::sampling::Sample]| *s.iter().max_by(|a, b| a.radiance.x.total_cmp(&b.radiance.x)).expect("samples");
+    let with_bright = |i: usize| {
+        let mut img = RgbImage::filled(320, 240, Vec3::splat(0.01));
+        img.pixels[j * 320 + i] = Vec3::splat(1.0e4);
+        img
+    };
+    // The first pixel out along the row whose score is below 0.35.
+    let (img, truth) = (160..320)
+        .step_by(2)
+        .map(|i| {
+            let img = with_bright(i);
+            let (all, _) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+            let t = brightest(&all);
+            (img, t)
+        })
+        .find(|(_, t)| t.radiance.x > 1.0 && t.reliability < 0.35)
+        .expect("a pixel near the rim");
+    let (pooled, _) = sample_view(&img, &meta, &opts(40, SampleOrder::Pooled)).expect("sample");
+    let hit = brightest(&pooled);
+    let pixels_in_pool = hit.footprint_sr / truth.footprint_sr;
+    let angle = angle_between(hit.dir, truth.dir);
+    println!("bright pixel's pool: about {pixels_in_pool:.0} pixels, its direction {angle:.2e} rad from the pixel's");
+    assert!(pixels_in_pool > 20.0, "a pool of {pixels_in_pool} pixels");
+    // The dim pixels pull by their share of the luminance, 1e-2 x pool / 1e4.
+    assert!(angle < 2e-3, "{angle}");
+    let (sub, _) = sample_view(&img, &meta, &opts(40, SampleOrder::Stratified)).expect("sample");
+    let taken =
+        sub.iter().zip(&pooled).find(|(_, p)| p.radiance == hit.radiance).map(|(s, _)| s.reliability).expect("the pool's taken pixel");
+    let rel = (hit.reliability - truth.reliability).abs() / truth.reliability;
+    println!("its score {} against the pixel's {} ({rel:.1e} relative); the taken pixel's {taken}", hit.reliability, truth.reliability);
+    assert!((taken - truth.reliability).abs() > 0.02, "the test needs a taken pixel of another score: {taken}");
+    assert!(rel < 1e-3, "{rel}");
 }
 
 proptest! {

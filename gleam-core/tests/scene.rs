@@ -285,10 +285,10 @@ fn footprint_sh_fit_matches_the_projection() {
     use gleam_core::scene::FootprintFitter;
     let dirs = fibonacci_sphere(4000);
     let mut fitter = FootprintFitter::new();
-    // A constant: every cell's samples share its solid angle, so the
-    // weights sum to 4 pi on every grid (L00 is exact) and the irradiance is
-    // pi c, up to the bands 1 and 2 of the samples' spread within the cells
-    // (each keeps its own direction): measured 1.1e-3.
+    // A constant: each sample stands for its footprint (4 pi / 4000 here)
+    // and one view's score is uniform, so the weights sum to 4 pi (L00 is
+    // exact) and the irradiance is pi c up to the even samples' quadrature:
+    // measured 5.1e-6.
     let c = Vec3::new(0.5, 2.0, 4.0);
     let fit = fitter.fit(&dirs.iter().map(|&d| sample(d, c)).collect::<Vec<_>>()).expect("fits");
     let l00 = fit.coeffs[0] / (c * 0.282_095 * 4.0 * std::f32::consts::PI);
@@ -299,13 +299,13 @@ fn footprint_sh_fit_matches_the_projection() {
         worst = worst.max(((e - c * std::f32::consts::PI).abs() / (c * std::f32::consts::PI)).max_element());
     }
     println!("constant: worst relative irradiance difference {worst:.2e}");
-    assert!(worst < 3e-3, "{worst}");
-    // A band-limited radiance: each sample keeps its own direction, so the
-    // quadrature is as good as the samples' spread within each cell.
+    assert!(worst < 1e-4, "{worst}");
+    // A band-limited radiance: as good as the samples' quadrature (measured
+    // 9.3e-6).
     let fit = fitter.fit(&dirs.iter().map(|&d| sample(d, band_limited(d))).collect::<Vec<_>>()).expect("fits");
     let worst = worst_rel(&fit, &projection_of(band_limited), gleam_core::glam::Quat::IDENTITY);
     println!("band-limited radiance: worst relative irradiance difference {worst:.2e}");
-    assert!(worst < 5e-3, "{worst}");
+    assert!(worst < 1e-4, "{worst}");
     // Nothing valid: no fit.
     assert!(fitter.fit(&[]).is_none());
     let bad = Sample { radiance: Vec3::splat(f32::NAN), ..sample(Vec3::Y, Vec3::ONE) };
@@ -336,33 +336,61 @@ fn footprint_sh_fit_counts_overlapping_views_once_and_the_reliable_one_more() {
 }
 
 #[test]
+fn footprint_sh_fit_shares_overlapping_views_by_their_reliability_at_each_direction() {
+    use gleam_core::scene::FootprintFitter;
+    // Three views, each seeing all but a cap around its antipode, each with
+    // the default score `cos²(dev / 2) = (1 + d·c) / 2` (c towards the
+    // camera), which varies across the sphere: the quadrature must not lean
+    // towards where the summed score is high, nor lose the caps' light.
+    let cams = [Vec3::new(0.3, 0.8, 0.5).normalize(), Vec3::new(-0.9, 0.3, 0.1).normalize(), Vec3::new(0.2, 0.4, -0.9).normalize()];
+    let dirs = fibonacci_sphere(3000);
+    let views: Vec<Sample> = cams
+        .iter()
+        .enumerate()
+        .flat_map(|(v, &c)| {
+            dirs.iter().filter(move |d| d.dot(c) > -0.85).map(move |&d| Sample {
+                reliability: 0.5 * (1.0 + d.dot(c)),
+                source: v as u32,
+                ..sample(d, band_limited(d))
+            })
+        })
+        .collect();
+    let fit = FootprintFitter::new().fit(&views).expect("fits");
+    let worst = worst_rel(&fit, &projection_of(band_limited), gleam_core::glam::Quat::IDENTITY);
+    println!("three views of varying score: worst relative irradiance difference {worst:.2e}");
+    assert!(worst < 5e-3, "{worst}"); // measured 2.3e-3
+}
+
+#[test]
 fn footprint_sh_fit_follows_a_rotation_and_a_bright_light() {
     use gleam_core::scene::FootprintFitter;
-    // A bright light's samples share their cells' solid angles by count:
-    // at 8 px faces about 8 samples a cell, so one more or less moves a
-    // share by about 12 %, much less once averaged over the seven grids
-    // (measured 6.4e-3). A wrong basis or face would move it by far more.
+    // Each sample keeps its footprint and direction, so turning the samples
+    // turns the fit up to rounding (measured 3.2e-6), and the bright light
+    // is as good as the even samples' quadrature of it (measured 5.8e-5). A
+    // wrong basis or face would move either by far more.
     let mut fitter = FootprintFitter::new();
     let (worst, a, angle) = bright_light_fits(&mut |s| fitter.fit(s));
-    assert!(worst < 0.02, "{worst}");
+    assert!(worst < 1e-4, "{worst}");
     assert!(angle < 1.0, "{angle}");
     let err = worst_rel(&a, &projection_of(BRIGHT), gleam_core::glam::Quat::IDENTITY);
     println!("bright light: worst relative irradiance difference from the projection {err:.2e}");
-    assert!(err < 0.02, "{err}"); // measured 9.8e-3
+    assert!(err < 1e-3, "{err}");
 }
 
 #[test]
 fn footprint_sh_fit_fills_what_no_sample_saw() {
     use gleam_core::scene::FootprintFitter;
     // The upper hemisphere only: the cells below take the nearest reached
-    // cell's mean (the horizon's), as a composed map's fill would.
+    // cell's mean (the horizon's), as a composed map's fill would, making up
+    // what the samples' weights leave of 4 pi.
     let fit = half_seen_fit(&mut |s| FootprintFitter::new().fit(s));
     let down = fit.irradiance(-Vec3::Y).x;
     assert!(down > 0.9 * std::f32::consts::PI && down < 1.5 * std::f32::consts::PI, "{down}");
     // A constant over the upper hemisphere only: the whole sphere is that
-    // constant once filled (L00 exactly). A cell the horizon cuts keeps all
-    // its solid angle at its samples' directions, above the horizon, which
-    // tilts the irradiance up by a few percent (measured 2.2e-2).
+    // constant once filled (L00 exactly). The score density is fitted over
+    // the reached cells, which the horizon cuts: the cut cells count as seen
+    // where they are not, which tilts the weights by about a percent
+    // (measured 8.6e-3; fitted as if the whole sphere were seen, 9.9e-2).
     let c: Vec<_> = fibonacci_sphere(3000).into_iter().filter(|d| d.y > 0.05).map(|d| sample(d, Vec3::splat(2.0))).collect();
     let fit = FootprintFitter::new().fit(&c).expect("fits");
     let l00 = fit.coeffs[0].x / (2.0 * 0.282_095 * 4.0 * std::f32::consts::PI);
@@ -372,5 +400,34 @@ fn footprint_sh_fit_fills_what_no_sample_saw() {
         worst = worst.max((fit.irradiance(n).x / std::f32::consts::PI - 2.0).abs() / 2.0);
     }
     println!("half-seen constant: worst relative irradiance difference {worst:.2e}");
-    assert!(worst < 0.04, "{worst}");
+    assert!(worst < 0.015, "{worst}");
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+    /// Any valid samples, however few, uneven or extreme: the footprint fit
+    /// is finite (its density solve falls back or floors, never divides by
+    /// zero) and its L00 is not negative (every weight is positive).
+    #[test]
+    fn footprint_sh_fit_is_finite_for_any_samples(
+        raw in proptest::collection::vec(
+            ((-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0), 0.0f32..2.0e4, -6.0f32..1.0, -8.0f32..0.0, 0u32..3),
+            1..200,
+        ),
+    ) {
+        use gleam_core::scene::FootprintFitter;
+        let samples: Vec<Sample> = raw
+            .iter()
+            .filter_map(|&((x, y, z), l, r, f, src)| {
+                let d = Vec3::new(x, y, z).try_normalize()?;
+                Some(Sample { reliability: 10f32.powf(r), footprint_sr: 10f32.powf(f), source: src, ..sample(d, Vec3::new(l, 0.5 * l, 0.1)) })
+            })
+            .collect();
+        if let Some(fit) = FootprintFitter::new().fit(&samples) {
+            proptest::prop_assert!(fit.coeffs.iter().all(|c| c.is_finite()), "{:?}", fit);
+            proptest::prop_assert!(fit.coeffs[0].min_element() >= 0.0, "{:?}", fit.coeffs[0]);
+        } else {
+            proptest::prop_assert!(samples.is_empty());
+        }
+    }
 }
