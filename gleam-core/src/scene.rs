@@ -621,8 +621,9 @@ pub const VORONOI_GRID_RES: usize = 48;
 /// against composing a 128 px cubemap and projecting it (docs/results.md,
 /// scene-driven estimation): the same mean worst SH irradiance error
 /// (lower on 5 of 10 maps) from the same subset of pixels; with pooled
-/// samples higher than [`FootprintFitter`] (mean 0.0912 against 0.0748),
-/// which replaced it in plans. Kept for comparison.
+/// samples (their pixels' footprint-weighted direction) 0.0912, higher than
+/// the first [`FootprintFitter`] (0.0748), which replaced it in plans. Kept
+/// for comparison.
 #[derive(Debug)]
 pub struct ShFitter {
     /// Face resolution of the direction grid.

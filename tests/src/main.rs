@@ -157,6 +157,10 @@ enum Command {
         /// Also write every figure as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Samples per list for every plan instead of the plan's own (both
+        /// pipelines sample at it): error against run time.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+        samples: Option<u32>,
     },
     /// The host as its own process, for relay-bench (not for classrooms: use gleam-host).
     #[command(hide = true)]
@@ -425,7 +429,7 @@ fn main() -> Result<()> {
                 std::fs::write(&p, serde_json::to_string_pretty(&all)?).with_context(|| format!("{}", p.display()))?;
             }
         }
-        Command::SceneBench { env, reps, only, rotations, json } => {
+        Command::SceneBench { env, reps, only, rotations, json, samples } => {
             let (env, name) = match &env {
                 Some(p) => (gleam_peer::files::read_env_map(p)?.0, p.display().to_string()),
                 None => (
@@ -433,7 +437,7 @@ fn main() -> Result<()> {
                     gleam_peer::DEFAULT_ENV_NAME.to_string(),
                 ),
             };
-            let rows = gleam_sim::scenebench::run(&env, reps, usize::from(rotations), only.as_deref())?;
+            let rows = gleam_sim::scenebench::run(&env, reps, usize::from(rotations), only.as_deref(), samples.map(|n| n as usize))?;
             println!(
                 "scene-driven plans on {name}: times are medians of {reps} updates; errors are means over {rotations} turns of the room"
             );

@@ -323,8 +323,10 @@ fn times(rig: &mut Rig, reps: usize) -> Result<(f64, f64, f64)> {
 /// Runs the figures on `env`: times over `reps` updates (the room as
 /// given), errors on each of `rotations` turns of the room (see
 /// [`turn_shifts`]; their mean is reported, and each is kept). Runs the
-/// scenes whose name contains `only` (all when `None`).
-pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>) -> Result<Vec<Row>> {
+/// scenes whose name contains `only` (all when `None`). `samples`, when
+/// given, replaces every plan's samples per list (both pipelines sample at
+/// it; the plan's store then holds at least one list of every device).
+pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>, samples: Option<usize>) -> Result<Vec<Row>> {
     let shifts = turn_shifts(env.width, rotations);
     // Turn 0 is the room as given: it is timed, and its rig is reused.
     let turns: Vec<EquirectMap> = shifts.iter().skip(1).map(|&s| turned(env, s)).collect();
@@ -334,7 +336,11 @@ pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>)
             if only.is_some_and(|o| !name.contains(o)) {
                 continue;
             }
-            let plan = Plan::for_scene(&scene);
+            let mut plan = Plan::for_scene(&scene);
+            if let Some(n) = samples {
+                plan.policy.samples_per_list = n;
+                plan.policy.capacity = plan.policy.capacity.max(n.saturating_mul(scene.devices));
+            }
             let mut rig = Rig::new(env, &plan);
             let (plan_ms, full_ms, full_prefilter_ms) = times(&mut rig, reps)?;
             let samples = rig.samples.len();
