@@ -344,6 +344,8 @@ pub const DENSITY_FLOOR: f64 = 0.05;
 ///   towards where reliability is high (the fit this replaced, on cells of 2
 ///   to 8 px faces, had apartment's vertical band 1 % of `L00` too high,
 ///   docs/results.md).
+///   A solve that fails (or gives `P` a mean that is not positive) falls
+///   back to `p = R`.
 /// * What no sample saw: on each grid `g`, the cells no sample direction
 ///   fell in take the mean radiance `L̄ = Σ w L / Σ w` of the nearest
 ///   reached cell (by the angle between centres `u`), as a nearest fill
@@ -533,9 +535,12 @@ impl FootprintFitter {
                 }
             }
         }
-        let p = solve4(&gram, density).unwrap_or(density);
+        // A solve that fails, or whose mean is not positive (an ill-posed fit
+        // over very few cells), falls back to the projection, whose mean
+        // R_00 Y_00 is positive (every valid sample has f r > 0).
+        let p = solve4(&gram, density).filter(|p| p[0] > 0.0).unwrap_or(density);
         // The mean of P over the sphere is p_00 Y_00.
-        let floor = DENSITY_FLOOR * (p[0] * f64::from(basis(Vec3::Y)[0])).abs();
+        let floor = DENSITY_FLOOR * p[0] * f64::from(basis(Vec3::Y)[0]);
         for g in &mut self.grids {
             g.weight.fill(0.0);
         }
