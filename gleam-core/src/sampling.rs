@@ -58,9 +58,11 @@ pub enum SampleOrder {
     #[default]
     Stratified,
     /// The stratified subset, with every ball pixel it does not take pooled
-    /// into the taken pixel nearest it in steps over the ball's image (a
-    /// breadth-first walk from all taken pixels at once, four neighbours a
-    /// step). Each sample is then its pixels' footprint-weighted mean
+    /// into a taken pixel: all pools grow at once over the ball's image
+    /// (four neighbours a step), each always by the pixel whose direction is
+    /// nearest its taken pixel's, so a pixel joins the pool whose taken
+    /// pixel is nearest it in direction among those that reach it (pools
+    /// compact on the sphere, not in the image). Each sample is then its pixels' footprint-weighted mean
     /// radiance, and its footprint their summed footprint. Its direction and
     /// reliability are its pixels' means weighted by footprint and
     /// luminance: where the pool's light comes from, and how reliable it is
@@ -307,22 +309,44 @@ fn pooled(
     }
     let taken = options.budget;
     let mut pool = vec![NONE; cands.len()];
-    let mut queue = std::collections::VecDeque::with_capacity(cands.len());
-    for (n, p) in pool.iter_mut().enumerate().take(taken) {
-        *p = n as u32;
-        queue.push_back(n as u32);
+    // Every pool grows from its taken pixel at once, over the ball's image
+    // (four neighbours a step), always by the pixel whose direction is
+    // nearest its pool's seed: each pixel joins the pool whose seed is
+    // nearest it in direction among those that reach it, so pools are
+    // compact on the sphere, not in the image (near the ball's rim a pixel
+    // spans far more of the sphere radially than across). The distance is
+    // `1 − cos` quantised to 16 bits over [0, 2] (steps of 3e-5, about 0.4°
+    // at a 10° pool's edge), the key's high bits over the candidate's index:
+    // ties go to the lower candidate. A candidate keeps the nearest seed
+    // offered so far (the first of equals: deterministic) and is queued
+    // only when a nearer one is offered.
+    let quantise = |d: f32| (d.clamp(0.0, 2.0) * 32767.5) as u16;
+    let mut offer = vec![(u16::MAX, NONE); cands.len()];
+    let mut heap = std::collections::BinaryHeap::with_capacity(cands.len());
+    for (n, o) in offer.iter_mut().enumerate().take(taken) {
+        *o = (0, n as u32);
+        heap.push(std::cmp::Reverse(n as u64));
     }
-    // Breadth-first from every taken pixel at once, in the stratified order:
-    // each pixel joins the pool that reaches it first (deterministic).
-    while let Some(n) = queue.pop_front() {
-        let p = local(cands[n as usize].index);
+    while let Some(std::cmp::Reverse(k)) = heap.pop() {
+        let n = (k & 0xFFFF_FFFF_FFFF) as usize;
+        if pool[n] != NONE {
+            continue;
+        }
+        let seed = offer[n].1;
+        pool[n] = seed;
+        let p = local(cands[n].index);
         let (px, py) = (p % bw, p / bw);
+        let toward = cands[seed as usize].dir;
         let steps = [(px > 0).then(|| p - 1), (px + 1 < bw).then(|| p + 1), (py > 0).then(|| p - bw), (py + 1 < y1 - y0).then(|| p + bw)];
         for q in steps.into_iter().flatten() {
             let m = cand_at[q];
-            if m != NONE && pool[m as usize] == NONE {
-                pool[m as usize] = pool[n as usize];
-                queue.push_back(m);
+            if m == NONE || pool[m as usize] != NONE {
+                continue;
+            }
+            let d = quantise(1.0 - toward.dot(cands[m as usize].dir));
+            if d < offer[m as usize].0 {
+                offer[m as usize] = (d, seed);
+                heap.push(std::cmp::Reverse((u64::from(d) << 48) | u64::from(m)));
             }
         }
     }

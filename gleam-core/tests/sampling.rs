@@ -125,16 +125,18 @@ fn pooled_samples_keep_every_ball_pixels_light() {
         assert!(p.radiance.cmpge(lo * 0.9999).all() && p.radiance.cmple(hi * 1.0001).all(), "{p:?}");
         assert_close!(p.dir.length(), 1.0, 1e-5);
     }
-    // Pools are the pixels nearest each taken one: each pooled direction is
-    // near its stratified sample's (a pool spans a few pixels, about
-    // sqrt(footprint / budget)), and so is its reliability (a mean of its
-    // pixels' scores).
+    // Pools are the pixels nearest each taken one in direction: each pooled
+    // direction is near its stratified sample's, and so is its reliability
+    // (a mean of its pixels' scores). Measured 0.261 rad and 0.050; pools
+    // grown by steps over the image, which near the rim stretch radially
+    // on the sphere, gave 0.376 rad and 0.118.
     let worst = sub.iter().zip(&pooled).map(|(a, b)| angle_between(a.dir, b.dir)).fold(0.0f32, f32::max);
-    assert!(worst < 0.5, "a pooled direction is {worst} rad from its taken pixel's");
+    println!("pooled direction at most {worst:.3} rad from the taken pixel's");
+    assert!(worst < 0.3, "a pooled direction is {worst} rad from its taken pixel's");
     let (rlo, rhi) = all.iter().fold((f32::MAX, 0.0f32), |(l, h), s| (l.min(s.reliability), h.max(s.reliability)));
     let worst_r = sub.iter().zip(&pooled).map(|(a, b)| (a.reliability - b.reliability).abs()).fold(0.0f32, f32::max);
     println!("pooled reliability at most {worst_r:.3} from the taken pixel's");
-    assert!(worst_r < 0.25, "{worst_r}");
+    assert!(worst_r < 0.08, "{worst_r}");
     assert!(pooled.iter().all(|p| p.reliability >= rlo * 0.9999 && p.reliability <= rhi * 1.0001));
 }
 

@@ -56,9 +56,9 @@ enum OrderArg {
 /// Policy choice shared by the commands that compose.
 #[derive(clap::Args, Debug)]
 struct PolicyArgs {
-    /// Preset of the paper's Table 1: SV, MV1, MV2, MV3, MV4, MV5.
-    #[arg(long, default_value = "SV")]
-    policy: String,
+    /// Preset of the paper's Table 1: SV (the default), MV1, MV2, MV3, MV4, MV5.
+    #[arg(long)]
+    policy: Option<String>,
     /// Samples taken per view (overrides the preset).
     #[arg(long, allow_negative_numbers = true)]
     samples: Option<usize>,
@@ -90,8 +90,36 @@ struct PolicyArgs {
 }
 
 impl PolicyArgs {
+    /// The policy flags given on the command line (`--composer` aside): a
+    /// scene's plan sets all of them, so none may come with `--scene`.
+    fn given(&self) -> Vec<&'static str> {
+        let flags = [
+            ("--policy", self.policy.is_some()),
+            ("--samples", self.samples.is_some()),
+            ("--face-res", self.face_res.is_some()),
+            ("--age-ms", self.age_ms.is_some()),
+            ("--radius", self.radius.is_some()),
+            ("--sharpness", self.sharpness.is_some()),
+            ("--reliability", self.reliability.is_some()),
+            ("--order", self.order.is_some()),
+            ("--fill", self.fill.is_some()),
+        ];
+        flags.into_iter().filter(|(_, given)| *given).map(|(name, _)| name).collect()
+    }
+
+    /// Fails when a policy flag comes with `--scene` (it would be ignored).
+    fn check_scene(&self) -> Result<()> {
+        let given = self.given();
+        anyhow::ensure!(
+            given.is_empty(),
+            "{} cannot be combined with --scene: the scene's plan sets the policy (docs/scene.md)",
+            given.join(", ")
+        );
+        Ok(())
+    }
+
     fn build(&self) -> Result<(Policy, ComposerKind)> {
-        let mut p = Policy::preset(&self.policy)?;
+        let mut p = Policy::preset(self.policy.as_deref().unwrap_or("SV"))?;
         if let Some(v) = self.samples {
             p.samples_per_list = v;
         }
@@ -399,6 +427,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Unwrap { views, policy, out, width, sh, preview, truth, json, scene: Some(scene_path) } => {
+            policy.check_scene()?;
             let (policy, composer) = policy.build()?;
             let scene = gleam_peer::scene::read_scene(&scene_path)?;
             let opts = UnwrapOptions { views, policy, composer, out, width, sh, preview, truth };
@@ -518,6 +547,9 @@ fn main() -> Result<()> {
             on_arrival_ms,
             json,
         } => {
+            if scene.is_some() {
+                policy.check_scene()?;
+            }
             let (policy, composer) = policy.build()?;
             let plan = match &scene {
                 Some(p) => {

@@ -208,6 +208,26 @@ fn run_without_loop_stops_at_the_end_of_the_recording() {
 }
 
 #[test]
+fn run_refuses_policy_flags_with_a_scene() {
+    // Checked before any connection: no host needed.
+    let t = tempfile::tempdir().expect("tempdir");
+    let scene = t.path().join("matte.json");
+    std::fs::write(&scene, r#"{"materials": [{"name": "plaster", "roughness": 0.9}], "lighting": "dynamic"}"#).expect("write scene");
+    let o = bin()
+        .args(["run", "--room", ROOM, "--secret", "s", "--host", "127.0.0.1:9", "--samples", "2000", "--scene"])
+        .arg(&scene)
+        .arg("--replay")
+        .arg(t.path().join("none"))
+        .arg("--out")
+        .arg(t.path().join("out"))
+        .output()
+        .expect("runs");
+    let s = text(&o);
+    assert!(!o.status.success(), "{s}");
+    assert!(s.contains("--samples cannot be combined with --scene"), "{s}");
+}
+
+#[test]
 fn run_with_a_scene_computes_and_writes_only_what_it_needs() {
     let t = tempfile::tempdir().expect("tempdir");
     let host = start_host(&t.path().join("host"), localhost(), |_| {});

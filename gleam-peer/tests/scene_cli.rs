@@ -50,6 +50,17 @@ fn a_matte_scene_writes_sh_only_and_says_what_it_left_out() {
     let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sh).expect("sh written")).expect("json");
     assert_eq!(j["coefficients"].as_array().map(Vec::len), Some(9));
     assert!(s.contains("SH irradiance max relative error"), "{s}");
+    // A policy flag with a scene would be ignored: it is refused, by name.
+    for extra in [&["--samples", "2000"][..], &["--policy", "MV1", "--order", "pooled"][..]] {
+        let mut with: Vec<&str> = a.clone();
+        with.extend_from_slice(extra);
+        let o = run(&with);
+        let s = text(&o);
+        assert!(!o.status.success(), "{s}");
+        for flag in extra.iter().filter(|f| f.starts_with("--")) {
+            assert!(s.contains(flag) && s.contains("cannot be combined with --scene"), "{flag}: {s}");
+        }
+    }
 }
 
 #[test]

@@ -161,6 +161,9 @@ enum Command {
         /// pipelines sample at it): error against run time.
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         samples: Option<u32>,
+        /// Devices in the room (the classroom viewpoints), also the scenes' `devices`.
+        #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=16))]
+        devices: u16,
     },
     /// The host as its own process, for relay-bench (not for classrooms: use gleam-host).
     #[command(hide = true)]
@@ -429,7 +432,7 @@ fn main() -> Result<()> {
                 std::fs::write(&p, serde_json::to_string_pretty(&all)?).with_context(|| format!("{}", p.display()))?;
             }
         }
-        Command::SceneBench { env, reps, only, rotations, json, samples } => {
+        Command::SceneBench { env, reps, only, rotations, json, samples, devices } => {
             let (env, name) = match &env {
                 Some(p) => (gleam_peer::files::read_env_map(p)?.0, p.display().to_string()),
                 None => (
@@ -437,7 +440,14 @@ fn main() -> Result<()> {
                     gleam_peer::DEFAULT_ENV_NAME.to_string(),
                 ),
             };
-            let rows = gleam_sim::scenebench::run(&env, reps, usize::from(rotations), only.as_deref(), samples.map(|n| n as usize))?;
+            let opts = gleam_sim::scenebench::BenchOptions {
+                reps,
+                rotations: usize::from(rotations),
+                only: only.as_deref(),
+                samples: samples.map(|n| n as usize),
+                devices: usize::from(devices),
+            };
+            let rows = gleam_sim::scenebench::run(&env, &opts)?;
             println!(
                 "scene-driven plans on {name}: times are medians of {reps} updates; errors are means over {rotations} turns of the room"
             );

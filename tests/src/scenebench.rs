@@ -3,7 +3,7 @@
 //! scene: SH irradiance error for the matte scene, prefiltered-map error at
 //! the scene's roughness for the glossy one, full-map error for the mirror.
 //!
-//! Samples: 4 devices around the probe (the classroom viewpoints, 320x240
+//! Samples: 4 devices (or `--devices N`) around the probe (the classroom viewpoints, 320x240
 //! frames, 4 x 4 rays a pixel), each contributing its frames within the
 //! policy's age at 30 frames a second (at most 10 a device), sampled at the
 //! plan's budget; the plan keeps at most its store capacity (the newest), the
@@ -35,27 +35,30 @@ use gleam_core::sphere::EquirectMap;
 use serde::Serialize;
 use std::time::Instant;
 
-/// The three scenes of the figures.
+/// The three scenes of the figures, for a room of `devices` devices.
 #[must_use]
-pub fn scenes(dynamic: bool) -> Vec<(&'static str, Scene)> {
+pub fn scenes(dynamic: bool, devices: usize) -> Vec<(&'static str, Scene)> {
     let l = if dynamic { "dynamic" } else { "static" };
+    let n = devices;
     let parse = |t: String| Scene::from_json(&t).expect("built-in scenes are valid");
     vec![
         (
             "all matte",
             parse(format!(
-                r#"{{"materials": [{{"name": "plaster", "roughness": 0.9}}, {{"name": "cloth", "roughness": [0.7, 1.0]}}], "lighting": "{l}", "devices": 4}}"#
+                r#"{{"materials": [{{"name": "plaster", "roughness": 0.9}}, {{"name": "cloth", "roughness": [0.7, 1.0]}}], "lighting": "{l}", "devices": {n}}}"#
             )),
         ),
         (
             "mixed",
             parse(format!(
-                r#"{{"materials": [{{"name": "plaster", "roughness": 0.9}}, {{"name": "brushed steel", "roughness": [0.3, 0.5], "metalness": 1}}], "lighting": "{l}", "devices": 4, "dominant_light": true}}"#
+                r#"{{"materials": [{{"name": "plaster", "roughness": 0.9}}, {{"name": "brushed steel", "roughness": [0.3, 0.5], "metalness": 1}}], "lighting": "{l}", "devices": {n}, "dominant_light": true}}"#
             )),
         ),
         (
             "mirror-like",
-            parse(format!(r#"{{"materials": [{{"name": "chrome", "roughness": 0.0, "metalness": 1}}], "lighting": "{l}", "devices": 4}}"#)),
+            parse(format!(
+                r#"{{"materials": [{{"name": "chrome", "roughness": 0.0, "metalness": 1}}], "lighting": "{l}", "devices": {n}}}"#
+            )),
         ),
     ]
 }
@@ -130,11 +133,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// pipeline with 2 x 2 rays, 0.10 and 0.09 with 8 x 8).
 const SUPERSAMPLE: u32 = 4;
 
-fn samples_for(env: &EquirectMap, policy: &Policy) -> Vec<Sample> {
+fn samples_for(env: &EquirectMap, policy: &Policy, devices: usize) -> Vec<Sample> {
     let frames = ((policy.max_age_ms as f64 / 33.3).ceil() as usize).clamp(1, 10);
     let mut views = Vec::new();
-    for k in 0..4 {
-        let vp = viewpoint(k, 4, (320, 240));
+    for k in 0..devices {
+        let vp = viewpoint(k, devices, (320, 240));
         let cap = capture(env, &vp.meta(), &CaptureOptions { supersample: SUPERSAMPLE, ..CaptureOptions::default() });
         let opts = policy.sampling(k as u32);
         if let Ok((s, _)) = sample_view(&cap.image, &cap.meta, &opts) {
@@ -195,12 +198,12 @@ pub fn turned(env: &EquirectMap, shift: usize) -> EquirectMap {
     out
 }
 
-/// The column shifts of `rotations` turns of the room, evenly over the 90°
-/// that the four devices' symmetry leaves (0 first).
+/// The column shifts of `rotations` turns of the room, evenly over the
+/// `360° / devices` that the devices' symmetry leaves (0 first).
 #[must_use]
-pub fn turn_shifts(width: usize, rotations: usize) -> Vec<usize> {
+pub fn turn_shifts(width: usize, rotations: usize, devices: usize) -> Vec<usize> {
     let k = rotations.max(1);
-    (0..k).map(|r| (r * width) / (4 * k)).collect()
+    (0..k).map(|r| (r * width) / (devices.max(1) * k)).collect()
 }
 
 /// Both estimates of one scene on one turn of the room.
@@ -232,16 +235,20 @@ struct Rig {
 }
 
 impl Rig {
-    /// Samples of `env` under `plan`, and both pipelines.
-    fn new(env: &EquirectMap, plan: &Plan) -> Rig {
-        let plan_all = samples_for(env, &plan.policy);
+    /// Samples of `env` under `plan` from `devices` devices, and both
+    /// pipelines.
+    fn new(env: &EquirectMap, plan: &Plan, devices: usize) -> Rig {
+        let plan_all = samples_for(env, &plan.policy, devices);
         let samples = plan_all[plan_all.len().saturating_sub(plan.policy.capacity)..].to_vec();
         let mut full_policy = plan.policy;
         full_policy.face_res = 128;
         // Without a scene, gleam samples in the default order.
         full_policy.order = SampleOrder::default();
-        let (full_samples, plan_sampling) =
-            if plan.policy.order == full_policy.order { (plan_all, None) } else { (samples_for(env, &full_policy), Some(plan_all)) };
+        let (full_samples, plan_sampling) = if plan.policy.order == full_policy.order {
+            (plan_all, None)
+        } else {
+            (samples_for(env, &full_policy, devices), Some(plan_all))
+        };
         Rig {
             samples,
             full_samples,
@@ -320,19 +327,34 @@ fn times(rig: &mut Rig, reps: usize) -> Result<(f64, f64, f64)> {
     Ok((median(tp), median(tf), median(tfp)))
 }
 
-/// Runs the figures on `env`: times over `reps` updates (the room as
-/// given), errors on each of `rotations` turns of the room (see
-/// [`turn_shifts`]; their mean is reported, and each is kept). Runs the
-/// scenes whose name contains `only` (all when `None`). `samples`, when
-/// given, replaces every plan's samples per list (both pipelines sample at
-/// it; the plan's store then holds at least one list of every device).
-pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>, samples: Option<usize>) -> Result<Vec<Row>> {
-    let shifts = turn_shifts(env.width, rotations);
+/// What [`run`] measures.
+#[derive(Debug, Clone)]
+pub struct BenchOptions<'a> {
+    /// Timed updates of each (the room as given; the median is reported).
+    pub reps: usize,
+    /// Turns of the room on which each error is measured (see
+    /// [`turn_shifts`]; their mean is reported, and each is kept).
+    pub rotations: usize,
+    /// Only the scenes whose name contains this (all when `None`).
+    pub only: Option<&'a str>,
+    /// Samples per list for every plan instead of its own (both pipelines
+    /// sample at it; the plan's store then holds at least one list of every
+    /// device).
+    pub samples: Option<usize>,
+    /// Devices in the room (the classroom viewpoints), also the scenes'
+    /// `devices`.
+    pub devices: usize,
+}
+
+/// Runs the figures on `env` as `opts` says.
+pub fn run(env: &EquirectMap, opts: &BenchOptions<'_>) -> Result<Vec<Row>> {
+    let BenchOptions { reps, rotations, only, samples, devices } = *opts;
+    let shifts = turn_shifts(env.width, rotations, devices);
     // Turn 0 is the room as given: it is timed, and its rig is reused.
     let turns: Vec<EquirectMap> = shifts.iter().skip(1).map(|&s| turned(env, s)).collect();
     let mut rows = Vec::new();
     for dynamic in [false, true] {
-        for (name, scene) in scenes(dynamic) {
+        for (name, scene) in scenes(dynamic, devices) {
             if only.is_some_and(|o| !name.contains(o)) {
                 continue;
             }
@@ -341,14 +363,14 @@ pub fn run(env: &EquirectMap, reps: usize, rotations: usize, only: Option<&str>,
                 plan.policy.samples_per_list = n;
                 plan.policy.capacity = plan.policy.capacity.max(n.saturating_mul(scene.devices));
             }
-            let mut rig = Rig::new(env, &plan);
+            let mut rig = Rig::new(env, &plan, devices);
             let (plan_ms, full_ms, full_prefilter_ms) = times(&mut rig, reps)?;
             let samples = rig.samples.len();
             let (kind, e) = errors(env, &mut rig, name, &plan)?;
             let (mut plan_errors, mut full_errors, mut full_plan_sampling_errors) = (vec![e.plan], vec![e.full], vec![]);
             full_plan_sampling_errors.extend(e.full_plan_sampling);
             for t in &turns {
-                let (_, e) = errors(t, &mut Rig::new(t, &plan), name, &plan)?;
+                let (_, e) = errors(t, &mut Rig::new(t, &plan, devices), name, &plan)?;
                 plan_errors.push(e.plan);
                 full_errors.push(e.full);
                 full_plan_sampling_errors.extend(e.full_plan_sampling);
@@ -402,8 +424,10 @@ mod tests {
 
     #[test]
     fn turns_cover_a_quarter_circle_from_zero() {
-        assert_eq!(turn_shifts(512, 8), vec![0, 16, 32, 48, 64, 80, 96, 112]);
-        assert_eq!(turn_shifts(512, 1), vec![0]);
-        assert_eq!(turn_shifts(512, 0), vec![0]);
+        assert_eq!(turn_shifts(512, 8, 4), vec![0, 16, 32, 48, 64, 80, 96, 112]);
+        assert_eq!(turn_shifts(512, 1, 4), vec![0]);
+        assert_eq!(turn_shifts(512, 0, 4), vec![0]);
+        // One device: the whole circle.
+        assert_eq!(turn_shifts(512, 4, 1), vec![0, 128, 256, 384]);
     }
 }
