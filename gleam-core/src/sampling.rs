@@ -74,9 +74,11 @@ pub enum SampleOrder {
     /// a subset keeps or drops a small bright source by chance: better for
     /// irradiance (what a matte scene needs, [`crate::scene`]), worse for a
     /// detailed map (a sample averages about `footprint / budget` pixels).
-    /// Measured (docs/results.md, scene-driven estimation, ten maps): mean
-    /// SH irradiance error 0.0558 with these means, 0.0671 with the
-    /// footprint-weighted direction and the taken pixel's score.
+    /// Measured (docs/results.md, scene-driven estimation, ten maps, four
+    /// devices): mean SH irradiance error 0.0555; 0.0558 with pools grown by
+    /// steps over the image, 0.0671 with, besides, the footprint-weighted
+    /// direction and the taken pixel's score. With one device 0.0617 and
+    /// 0.0737 for the first two.
     Pooled,
 }
 

@@ -27,8 +27,9 @@
 //!   or is matte; the dominant light only when the scene asks for it.
 //! * Dynamic rooms get the paper's fresh policy (200 ms age, 33 ms updates);
 //!   static rooms a long memory (1500 ms, 100 ms updates). The budget per
-//!   list follows the finest output: 500 samples for SH only (and at most
-//!   [`SH_ONLY_CAPACITY`] held), 2000 for glossy, 4000 for a mirror seen by
+//!   list follows the finest output: 500 samples for SH only (at most
+//!   [`SH_ONLY_CAPACITY`] held, the newest [`SH_ONLY_LISTS_PER_SOURCE`]
+//!   lists of each source fitted), 2000 for glossy, 4000 for a mirror seen by
 //!   one device (2000 with more).
 
 use crate::clock::{Clock, Lap};
@@ -50,6 +51,12 @@ pub const MATTE_ROUGHNESS: f32 = 0.6;
 pub const MIRROR_ROUGHNESS: f32 = 0.05;
 /// Samples an SH-only plan keeps (the store's capacity).
 pub const SH_ONLY_CAPACITY: usize = 4000;
+/// Lists (frames) of each source an SH-only plan fits: its newest and the
+/// one before. Measured (docs/results.md, scene-driven estimation): with one
+/// or two devices the store's 4000 samples are 4 to 8 frames of each, and
+/// fitting them all made the plan only 4.7× to 8.2× faster than full
+/// composition.
+pub const SH_ONLY_LISTS_PER_SOURCE: usize = 2;
 /// How many times the resolution its smoothest lobe needs
 /// ([`face_res_for_roughness`]) the cubemap of a glossy scene gets: the
 /// source of the prefiltered levels. Measured (docs/results.md, mixed scene,
@@ -290,7 +297,9 @@ impl Plan {
             omitted.push(format!(
                 "point samples: each of the {samples} samples a frame pools the ball pixels nearest it (order pooled), so no pixel's light falls between samples"
             ));
-            omitted.push(format!("samples beyond the newest {SH_ONLY_CAPACITY}: nine SH coefficients do not need them"));
+            omitted.push(format!(
+                "samples beyond the newest {SH_ONLY_CAPACITY}, and lists before each source's newest {SH_ONLY_LISTS_PER_SOURCE}: nine SH coefficients do not need them"
+            ));
         }
         Plan {
             outputs: Outputs { sh: diffuse || all_matte, cubemap_res, prefiltered, dominant_light: scene.dominant_light },
@@ -900,6 +909,25 @@ pub struct PlanEstimate {
     /// Timestamp of the oldest sample given, ms (`None` for no samples):
     /// freshness is `now` minus this.
     pub oldest_ms: Option<i64>,
+    /// Samples given but left out by design: an SH-only plan fits only the
+    /// newest [`SH_ONLY_LISTS_PER_SOURCE`] lists of each source.
+    pub samples_left_out: usize,
+}
+
+/// The samples of the newest `lists` lists (timestamps) of each source in
+/// `samples`, in their order.
+#[must_use]
+pub fn newest_lists(samples: &[Sample], lists: usize) -> Vec<Sample> {
+    let mut newest: std::collections::BTreeMap<crate::sampling::SourceId, Vec<i64>> = std::collections::BTreeMap::new();
+    for s in samples {
+        let v = newest.entry(s.source).or_default();
+        if !v.contains(&s.timestamp_ms) {
+            v.push(s.timestamp_ms);
+            v.sort_unstable_by(|a, b| b.cmp(a));
+            v.truncate(lists);
+        }
+    }
+    samples.iter().filter(|s| newest.get(&s.source).is_some_and(|v| v.contains(&s.timestamp_ms))).copied().collect()
 }
 
 /// Runs plans; reuses its buffers.
@@ -937,6 +965,14 @@ impl Planner {
     /// Computes exactly the plan's outputs from `samples`.
     pub fn estimate(&mut self, samples: &[Sample], clock: &mut dyn Clock) -> Result<PlanEstimate, ComposeError> {
         let mut lap = Lap::start(clock);
+        let given = samples.len();
+        let newest;
+        let samples = if self.plan.outputs.cubemap_res.is_none() {
+            newest = newest_lists(samples, SH_ONLY_LISTS_PER_SOURCE);
+            &newest[..]
+        } else {
+            samples
+        };
         let o = &self.plan.outputs;
         let mut times = [0.0; 4];
         let (cubemap, coverage) = match (o.cubemap_res, &self.geometry) {
@@ -981,6 +1017,17 @@ impl Planner {
         let mut per_source = std::collections::BTreeMap::new();
         crate::estimate::count_per_source(samples, &mut per_source);
         let oldest_ms = samples.iter().map(|s| s.timestamp_ms).min();
-        Ok(PlanEstimate { cubemap, sh, prefiltered, light, coverage, times_ms: times, samples_used: samples.len(), per_source, oldest_ms })
+        Ok(PlanEstimate {
+            cubemap,
+            sh,
+            prefiltered,
+            light,
+            coverage,
+            times_ms: times,
+            samples_used: samples.len(),
+            per_source,
+            oldest_ms,
+            samples_left_out: given - samples.len(),
+        })
     }
 }

@@ -143,6 +143,28 @@ fn planner_computes_only_what_the_plan_asks() {
 }
 
 #[test]
+fn an_sh_only_plan_fits_each_sources_newest_two_lists_and_counts_the_rest() {
+    use gleam_core::scene::newest_lists;
+    // Two sources, three frames each (source 1's out of order).
+    let mut samples = Vec::new();
+    for (source, times) in [(0u32, [0i64, 33, 66]), (1, [66, 0, 33])] {
+        for t in times {
+            for d in fibonacci_sphere(50) {
+                samples.push(Sample { source, timestamp_ms: t, ..sample(d, Vec3::ONE) });
+            }
+        }
+    }
+    let kept = newest_lists(&samples, 2);
+    assert_eq!(kept.len(), 200);
+    assert!(kept.iter().all(|s| s.timestamp_ms >= 33), "the oldest list of each source is left out");
+    let plan = Plan::for_scene(&scene(r#"{"materials": [{"name": "plaster", "roughness": 0.9}], "lighting": "static"}"#));
+    let e = Planner::new(plan, ComposerKind::Fast).estimate(&samples, &mut NoClock).expect("estimate");
+    assert_eq!((e.samples_used, e.samples_left_out), (200, 100));
+    assert_eq!(e.oldest_ms, Some(33));
+    assert!(e.sh.is_some());
+}
+
+#[test]
 fn the_example_scenes_in_docs_parse_and_plan_as_documented() {
     let matte = Plan::for_scene(&scene(include_str!("../../docs/scenes/matte.json")));
     assert!(matte.outputs.sh && matte.outputs.cubemap_res.is_none() && matte.outputs.prefiltered.is_empty());

@@ -258,6 +258,9 @@ struct PlannedQuality<'a> {
     freshness_ms: i64,
     /// Samples used.
     samples_used: usize,
+    /// Samples held but left out by design (an SH-only plan fits only the
+    /// newest lists of each source).
+    samples_left_out: usize,
     /// Samples used per source.
     per_source: &'a std::collections::BTreeMap<gleam_core::sampling::SourceId, usize>,
     /// Milliseconds per stage: compose, SH, prefilter, light.
@@ -295,6 +298,7 @@ fn write_outputs(peer: &Peer, opts: &RunOptions) -> Result<bool, RunError> {
                     coverage: p.coverage,
                     freshness_ms: p.oldest_ms.map_or(0, |o| e.at_host_ms.saturating_sub(o).max(0)),
                     samples_used: p.samples_used,
+                    samples_left_out: p.samples_left_out,
                     per_source: &p.per_source,
                     times_ms: p.times_ms,
                 },

@@ -24,6 +24,9 @@ pub struct SceneReport {
     pub plan: Plan,
     /// Samples used.
     pub samples: usize,
+    /// Samples left out by the plan's design (an SH-only plan fits only the
+    /// newest lists of each source).
+    pub samples_left_out: usize,
     /// Milliseconds: sampling, then the plan's stages (compose, SH, prefilter, light).
     pub sample_ms: f64,
     /// The plan's stage times.
@@ -84,7 +87,17 @@ pub fn unwrap_scene(opts: &UnwrapOptions, scene: &Scene, composer: ComposerKind)
         }
         _ => None,
     };
-    Ok(SceneReport { plan, samples: live.len(), sample_ms, stage_ms: e.times_ms, coverage: e.coverage, sh_max_rel, outputs, not_written })
+    Ok(SceneReport {
+        plan,
+        samples: e.samples_used,
+        samples_left_out: e.samples_left_out,
+        sample_ms,
+        stage_ms: e.times_ms,
+        coverage: e.coverage,
+        sh_max_rel,
+        outputs,
+        not_written,
+    })
 }
 
 /// File name of the GGX level of roughness `r` beside a map named `stem`.
@@ -141,6 +154,9 @@ pub fn format_scene_report(r: &SceneReport) -> String {
         "{} samples; sampling {:.2} ms, compose {:.2} ms, SH {:.2} ms, prefilter {:.2} ms, light {:.2} ms",
         r.samples, r.sample_ms, r.stage_ms[0], r.stage_ms[1], r.stage_ms[2], r.stage_ms[3]
     );
+    if r.samples_left_out > 0 {
+        let _ = writeln!(s, "{} samples left out: lists before each source's newest (the plan fits only those)", r.samples_left_out);
+    }
     if let Some(e) = r.sh_max_rel {
         let _ = writeln!(s, "SH irradiance max relative error against the truth: {e:.4}");
     }
