@@ -915,19 +915,40 @@ pub struct PlanEstimate {
 }
 
 /// The samples of the newest `lists` lists (timestamps) of each source in
-/// `samples`, in their order.
+/// `samples`, in their order: borrowed when that is all of them. Samples
+/// come in runs of one list (batches), so the lists are found run by run.
 #[must_use]
-pub fn newest_lists(samples: &[Sample], lists: usize) -> Vec<Sample> {
-    let mut newest: std::collections::BTreeMap<crate::sampling::SourceId, Vec<i64>> = std::collections::BTreeMap::new();
+pub fn newest_lists(samples: &[Sample], lists: usize) -> std::borrow::Cow<'_, [Sample]> {
+    let mut newest: Vec<(crate::sampling::SourceId, Vec<i64>)> = Vec::new();
+    let mut all = 0usize;
+    let mut last = None;
     for s in samples {
-        let v = newest.entry(s.source).or_default();
+        let list = (s.source, s.timestamp_ms);
+        if last == Some(list) {
+            continue;
+        }
+        last = Some(list);
+        let at = match newest.iter().position(|(src, _)| *src == s.source) {
+            Some(at) => at,
+            None => {
+                newest.push((s.source, Vec::new()));
+                newest.len() - 1
+            }
+        };
+        let v = &mut newest[at].1;
         if !v.contains(&s.timestamp_ms) {
+            all += 1;
             v.push(s.timestamp_ms);
             v.sort_unstable_by(|a, b| b.cmp(a));
             v.truncate(lists);
         }
     }
-    samples.iter().filter(|s| newest.get(&s.source).is_some_and(|v| v.contains(&s.timestamp_ms))).copied().collect()
+    let kept: usize = newest.iter().map(|(_, v)| v.len()).sum();
+    if kept == all {
+        return std::borrow::Cow::Borrowed(samples);
+    }
+    let keep = |s: &Sample| newest.iter().any(|(src, v)| *src == s.source && v.contains(&s.timestamp_ms));
+    std::borrow::Cow::Owned(samples.iter().filter(|s| keep(s)).copied().collect())
 }
 
 /// Runs plans; reuses its buffers.
@@ -969,7 +990,7 @@ impl Planner {
         let newest;
         let samples = if self.plan.outputs.cubemap_res.is_none() {
             newest = newest_lists(samples, SH_ONLY_LISTS_PER_SOURCE);
-            &newest[..]
+            &*newest
         } else {
             samples
         };

@@ -157,6 +157,8 @@ fn an_sh_only_plan_fits_each_sources_newest_two_lists_and_counts_the_rest() {
     let kept = newest_lists(&samples, 2);
     assert_eq!(kept.len(), 200);
     assert!(kept.iter().all(|s| s.timestamp_ms >= 33), "the oldest list of each source is left out");
+    // Nothing to leave out: the samples themselves, not a copy.
+    assert!(matches!(newest_lists(&kept, 2), std::borrow::Cow::Borrowed(_)));
     let plan = Plan::for_scene(&scene(r#"{"materials": [{"name": "plaster", "roughness": 0.9}], "lighting": "static"}"#));
     let e = Planner::new(plan, ComposerKind::Fast).estimate(&samples, &mut NoClock).expect("estimate");
     assert_eq!((e.samples_used, e.samples_left_out), (200, 100));
