@@ -317,8 +317,9 @@ fn pooled(
     // nearest it in direction among those that reach it, so pools are
     // compact on the sphere, not in the image (near the ball's rim a pixel
     // spans far more of the sphere radially than across). The distance is
-    // `1 − cos` quantised to 16 bits over [0, 2] (steps of 3e-5, about 0.4°
-    // at a 10° pool's edge), the key's high bits over the candidate's index:
+    // `1 − cos` quantised to 16 bits over [0, 2] (steps of 3e-5: 0.45° for
+    // the first step from the seed, 0.01° at 10° from it), the key's high
+    // bits over the candidate's index:
     // ties go to the lower candidate. A candidate keeps the nearest seed
     // offered so far (the first of equals: deterministic) and is queued
     // only when a nearer one is offered.

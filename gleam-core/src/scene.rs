@@ -397,9 +397,8 @@ struct FootprintGrid {
     /// Centre direction `u_c` of each cell (its texels' solid-angle-weighted
     /// mean direction).
     dirs: Vec<Vec3>,
-    /// `∫_c Y_j Y_k` for j ≤ k < 4 (ten, row by row) of each cell, over its
-    /// texels.
-    gram: Vec<[f64; 10]>,
+    /// `∫_c Y_j Y_k` for j, k < 4 of each cell, over its texels.
+    gram: Vec<[[f64; 4]; 4]>,
     /// Whether a sample fell in each cell, then `Σ w` of its samples.
     weight: Vec<f64>,
     /// `Σ w L`, per cell: summed only on a grid with an unreached cell (for
@@ -407,56 +406,57 @@ struct FootprintGrid {
     radiance: Vec<glam::DVec3>,
 }
 
-/// The order-1 basis products `Y_j Y_k`, j ≤ k < 4, at `d`.
-fn order1_products(d: Vec3) -> [f64; 10] {
-    let y = basis(d);
-    let mut out = [0.0; 10];
-    let mut n = 0;
-    for j in 0..4 {
-        for k in j..4 {
-            out[n] = f64::from(y[j]) * f64::from(y[k]);
-            n += 1;
-        }
-    }
-    out
+/// The order-1 basis products `Y_j Y_k`, j, k < 4, at `d`.
+fn order1_products(d: Vec3) -> [[f64; 4]; 4] {
+    let y = basis(d).map(f64::from);
+    std::array::from_fn(|j| std::array::from_fn(|k| y[j] * y[k]))
 }
 
-/// Solves `m p = r` for the symmetric 4 x 4 `m` given as ten values j ≤ k, by
-/// Gaussian elimination with partial pivoting; `None` when `m` is (near)
-/// singular.
-#[allow(clippy::needless_range_loop)] // index loops mirror the elimination
-fn solve4(m: &[f64; 10], r: [f64; 4]) -> Option<[f64; 4]> {
-    let mut a = [[0.0f64; 5]; 4];
-    let mut n = 0;
-    for j in 0..4 {
-        for k in j..4 {
-            a[j][k] = m[n];
-            a[k][j] = m[n];
-            n += 1;
-        }
-        a[j][4] = r[j];
-    }
-    let scale = (0..4).map(|j| a[j][j].abs()).fold(0.0, f64::max);
-    for col in 0..4 {
-        let pivot = (col..4).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))?;
-        let size = a[pivot][col].abs();
-        if size.is_nan() || size <= 1e-9 * scale {
-            return None;
-        }
-        a.swap(col, pivot);
-        for row in col + 1..4 {
-            let f = a[row][col] / a[col][col];
-            for k in col..5 {
-                a[row][k] -= f * a[col][k];
+/// The Cholesky factor `L` of a symmetric positive definite `a = L Lᵀ`
+/// (only its lower triangle is read), in f64; `None` when a pivot is at most
+/// `min_pivot` (not positive definite, or too near singular to trust).
+#[allow(clippy::needless_range_loop)] // index loops mirror the factorisation
+fn cholesky<const N: usize>(a: &[[f64; N]; N], min_pivot: f64) -> Option<[[f64; N]; N]> {
+    let mut l = [[0.0f64; N]; N];
+    for i in 0..N {
+        for j in 0..=i {
+            let mut sum = a[i][j];
+            for k in 0..j {
+                sum -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if sum.is_nan() || sum <= min_pivot {
+                    return None;
+                }
+                l[i][i] = sum.sqrt();
+            } else {
+                l[i][j] = sum / l[j][j];
             }
         }
     }
-    let mut p = [0.0f64; 4];
-    for j in (0..4).rev() {
-        let s: f64 = (j + 1..4).map(|k| a[j][k] * p[k]).sum();
-        p[j] = (a[j][4] - s) / a[j][j];
+    Some(l)
+}
+
+/// Solves `L Lᵀ x = b` given the factor `l` of [`cholesky`].
+#[allow(clippy::needless_range_loop)] // index loops mirror the substitutions
+fn cholesky_solve<const N: usize>(l: &[[f64; N]; N], b: &[f64; N]) -> [f64; N] {
+    let mut y = [0.0f64; N];
+    for i in 0..N {
+        let mut sum = b[i];
+        for k in 0..i {
+            sum -= l[i][k] * y[k];
+        }
+        y[i] = sum / l[i][i];
     }
-    p.iter().all(|v| v.is_finite()).then_some(p)
+    let mut x = [0.0f64; N];
+    for i in (0..N).rev() {
+        let mut sum = y[i];
+        for k in i + 1..N {
+            sum -= l[k][i] * x[k];
+        }
+        x[i] = sum / l[i][i];
+    }
+    x
 }
 
 impl FootprintFitter {
@@ -471,7 +471,7 @@ impl FootprintFitter {
             .map(|(n, &res)| {
                 let mut solid_angle = vec![0.0f64; 6 * res * res];
                 let mut centroid = vec![glam::DVec3::ZERO; 6 * res * res];
-                let mut gram = vec![[0.0f64; 10]; 6 * res * res];
+                let mut gram = vec![[[0.0f64; 4]; 4]; 6 * res * res];
                 for (k, cells) in self.cells.iter_mut().enumerate() {
                     let (f, j, i) = (k / (t * t), (k / t) % t, k % t);
                     // The cell holding the texel's centre.
@@ -481,7 +481,7 @@ impl FootprintFitter {
                     let o = f64::from(texels.solid_angle[k % (t * t)]);
                     solid_angle[c] += o;
                     centroid[c] += texels.dirs[k].as_dvec3() * o;
-                    for (g, p) in gram[c].iter_mut().zip(order1_products(texels.dirs[k])) {
+                    for (g, p) in gram[c].iter_mut().flatten().zip(order1_products(texels.dirs[k]).iter().flatten()) {
                         *g += p * o;
                     }
                 }
@@ -534,11 +534,11 @@ impl FootprintFitter {
         }
         // The order-1 density P over what was seen: M p = R.
         let per_grid = 1.0 / self.grids.len() as f64;
-        let mut gram = [0.0f64; 10];
+        let mut gram = [[0.0f64; 4]; 4];
         for g in &self.grids {
             for (w, cell) in g.weight.iter().zip(&g.gram) {
                 if *w > 0.0 {
-                    for (a, b) in gram.iter_mut().zip(cell) {
+                    for (a, b) in gram.iter_mut().flatten().zip(cell.iter().flatten()) {
                         *a += b * per_grid;
                     }
                 }
@@ -547,7 +547,9 @@ impl FootprintFitter {
         // A solve that fails, or whose mean is not positive (an ill-posed fit
         // over very few cells), falls back to the projection, whose mean
         // R_00 Y_00 is positive (every valid sample has f r > 0).
-        let p = solve4(&gram, density).filter(|p| p[0] > 0.0).unwrap_or(density);
+        // A pivot at most 1e-9 of the largest diagonal: too near singular.
+        let min_pivot = 1e-9 * (0..4).map(|j| gram[j][j]).fold(0.0, f64::max);
+        let p = cholesky(&gram, min_pivot).map(|l| cholesky_solve(&l, &density)).filter(|p| p[0] > 0.0).unwrap_or(density);
         // The mean of P over the sphere is p_00 Y_00.
         let floor = DENSITY_FLOOR * p[0] * f64::from(basis(Vec3::Y)[0]);
         for g in &mut self.grids {
@@ -827,41 +829,10 @@ pub fn fit_sh_from_samples(samples: &[Sample]) -> Option<Sh9> {
         }
     }
     // Cholesky: A = L Lᵀ (A is symmetric positive definite: Gram + λI).
-    let mut l = [[0.0f64; 9]; 9];
-    for i in 0..9 {
-        for j in 0..=i {
-            let mut sum = a[i][j];
-            for k in 0..j {
-                sum -= l[i][k] * l[j][k];
-            }
-            if i == j {
-                if sum <= 0.0 {
-                    return None;
-                }
-                l[i][i] = sum.sqrt();
-            } else {
-                l[i][j] = sum / l[j][j];
-            }
-        }
-    }
+    let l = cholesky(&a, 0.0)?;
     let mut coeffs = [Vec3::ZERO; 9];
     for c in 0..3 {
-        let mut y = [0.0f64; 9];
-        for i in 0..9 {
-            let mut sum = b[i][c];
-            for k in 0..i {
-                sum -= l[i][k] * y[k];
-            }
-            y[i] = sum / l[i][i];
-        }
-        let mut x = [0.0f64; 9];
-        for i in (0..9).rev() {
-            let mut sum = y[i];
-            for k in i + 1..9 {
-                sum -= l[k][i] * x[k];
-            }
-            x[i] = sum / l[i][i];
-        }
+        let x = cholesky_solve(&l, &b.map(|row| row[c]));
         for i in 0..9 {
             coeffs[i][c] = x[i] as f32;
         }
