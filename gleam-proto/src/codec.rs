@@ -3,7 +3,7 @@
 //! | bytes | field | encoding | precision |
 //! |---|---|---|---|
 //! | 0..4 | direction | octahedral, two `u16` (x then y, little-endian), nearest of the four neighbouring codes | angle error ≤ [`MAX_DIR_ERROR_DEG`] |
-//! | 4..8 | radiance | RGB9E5 `u32` little-endian (R bits 0..9, G 9..18, B 18..27, exponent 27..32, bias 15) | each channel within 2⁻⁹ × the largest channel (and at least 2⁻²⁵ absolute); range 0 to [`RGB9E5_MAX`] |
+//! | 4..8 | radiance | RGB9E5 `u32` little-endian (R bits 0..9, G 9..18, B 18..27, exponent 27..32, bias 15) | each channel within 2⁻⁹ × the largest channel, / (1 − 2⁻¹⁰) where the largest rounds up to the next exponent (and at least 2⁻²⁵ absolute); range 0 to [`RGB9E5_MAX`] |
 //! | 8..10 | reliability | `u16` log2 code: r = 2^(q / 1024 − 32), q in 1..=65535 (0 is invalid) | relative ≤ 0.034 % (half a step of 2^(1/1024)) |
 //! | 10..12 | footprint and clip flag | bit 15: clipped; bits 0..15: ω = 2^(q / 512 − 48) sr, q in 1..=32767 (0 is invalid) | relative ≤ 0.068 % |
 //!

@@ -144,7 +144,10 @@ proptest! {
         for (a, b) in samples.iter().zip(&back) {
             prop_assert!(angle_deg(a.dir, b.dir) <= MAX_DIR_ERROR_DEG);
             let m = a.radiance.max_element();
-            prop_assert!((a.radiance - b.radiance).abs().max_element() <= m * 2f32.powi(-9) + 2f32.powi(-25));
+            // Half a step of the shared exponent: 2^-9 m, and 2^-9 m / (1 - 2^-10)
+            // when the largest channel rounds up to 512 and bumps the exponent
+            // (found by this test: 16380.376 beside 8351.999).
+            prop_assert!((a.radiance - b.radiance).abs().max_element() <= m * 2f32.powi(-9) / (1.0 - 2f32.powi(-10)) + 2f32.powi(-25));
             prop_assert!((b.reliability / a.reliability - 1.0).abs() <= 3.4e-4);
             prop_assert!((b.footprint_sr / a.footprint_sr - 1.0).abs() <= 6.8e-4);
             prop_assert_eq!(a.clipped, b.clipped);
@@ -164,4 +167,18 @@ proptest! {
             Err(e) => prop_assert!(!e.to_string().is_empty()),
         }
     }
+}
+
+#[test]
+fn a_channel_beside_one_that_bumps_the_exponent_stays_within_half_a_step() {
+    // The case the round-trip property found: the largest channel rounds up
+    // to the next exponent, so the other's step doubles.
+    let a = sample(Vec3::new(0.0, 0.0, -1.0), Vec3::new(8351.999, 16380.376, 0.0), 1.0, 1.0, false);
+    let mut out = Vec::new();
+    encode_samples(&[a], &mut out).expect("encodes");
+    let b = decode_samples(&out, 7, 3).expect("decodes")[0];
+    let m = a.radiance.max_element();
+    let err = (a.radiance - b.radiance).abs().max_element();
+    assert!(err > m * 2f32.powi(-9), "the bump case: {err}");
+    assert!(err <= m * 2f32.powi(-9) / (1.0 - 2f32.powi(-10)), "{err}");
 }
