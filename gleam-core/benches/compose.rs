@@ -104,6 +104,19 @@ fn bench(c: &mut Criterion) {
     }
     threads.finish();
 
+    // What a part on a thread of its own costs before it does anything: a
+    // scoped thread spawned and joined, with nothing to do.
+    let mut spawn = c.benchmark_group("thread-spawn");
+    spawn.sample_size(20);
+    spawn.bench_function("scoped spawn and join", |b| {
+        b.iter(|| {
+            std::thread::scope(|s| {
+                s.spawn(|| black_box(1));
+            })
+        })
+    });
+    spawn.finish();
+
     // What the numerics suite's fix of the reference fill costs: the fill
     // that averages equally near samples against the old first-nearest rule,
     // same samples, same run.

@@ -479,3 +479,53 @@ fn incremental_composition_in_parts_matches_one_thread() {
         .fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "incremental in parts and one thread differ by {worst}");
 }
+
+/// One sample reaches exactly the texels of its face within the radius
+/// (Manhattan, texel units), by distances computed apart in f64, with both
+/// composers, on and between texel centres. (Both once reached texels up
+/// to 0.0005 texel beyond the radius: their floor rounded first.)
+#[test]
+fn one_sample_reaches_exactly_the_texels_within_the_radius() {
+    let res = 16;
+    let mut rng = gleam_core::rng::Rng::new(11);
+    let mut checked = 0;
+    for n in 0..400 {
+        let radius = [1.0, 1.5, 2.0, 3.0][n % 4];
+        // Texel coordinates away from the face's edges (nothing crosses a
+        // seam); every fifth on a grid of quarter texels, every other one a
+        // few 1e-4 texel inside or outside the radius from texel (8, 8).
+        let (px, py) = if n % 2 == 1 {
+            let a = rng.uniform() as f32 * radius;
+            let delta = (2e-4 + rng.uniform() as f32 * 2.5e-4) * if n % 4 == 1 { 1.0 } else { -1.0 };
+            (8.5 + a, 8.5 + (radius - a) + delta)
+        } else if n % 5 == 0 {
+            ((rng.uniform() * 32.0).round() as f32 * 0.25 + 4.0, (rng.uniform() * 32.0).round() as f32 * 0.25 + 4.0)
+        } else {
+            ((rng.uniform() * 8.0 + 4.0) as f32, (rng.uniform() * 8.0 + 4.0) as f32)
+        };
+        let (sc, tc) = (px / res as f32 * 2.0 - 1.0, py / res as f32 * 2.0 - 1.0);
+        let d = Face::PosZ.point(sc, tc).normalize();
+        let Some((face, s2, t2)) = gleam_core::cubemap::try_dir_to_face(d) else { continue };
+        assert_eq!(face, Face::PosZ);
+        // The position the composers see, from the direction.
+        let (px, py) = (f64::from((s2 + 1.0) * 0.5 * res as f32), f64::from((t2 + 1.0) * 0.5 * res as f32));
+        let dist = |i: usize, j: usize| (i as f64 + 0.5 - px).abs() + (j as f64 + 0.5 - py).abs();
+        // Skip a texel within rounding of the boundary.
+        let near_edge = (0..res * res).any(|k| (dist(k % res, k / res) - f64::from(radius)).abs() < 1e-4);
+        if near_edge {
+            continue;
+        }
+        let params = ComposeParams { face_res: res, radius, sharpness: 0.0, fill: FillMode::Pyramid };
+        for mut comp in both() {
+            let out = comp.compose(&[sample(d, Vec3::ONE)], &params, &mut NoClock).expect("compose");
+            for k in 0..res * res {
+                let (i, j) = (k % res, k / res);
+                let inside = dist(i, j) <= f64::from(radius);
+                let reached = out.reached[Face::PosZ as usize * res * res + k];
+                assert_eq!(reached, inside, "texel ({i}, {j}) at {} from ({px}, {py}), radius {radius}", dist(i, j));
+            }
+        }
+        checked += 1;
+    }
+    assert!(checked > 250, "{checked} positions checked");
+}

@@ -86,6 +86,17 @@ enum FillArg {
     Local,
 }
 
+/// Sample order under the budget (`--order`).
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum OrderArg {
+    /// Spiral out from the ball's centre (the paper's).
+    CentreFirst,
+    /// Stratified over the ball's image.
+    Stratified,
+    /// The stratified subset with every other pixel pooled into it.
+    Pooled,
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// One host and N peers in this process over real QUIC on 127.0.0.1; each replays its own viewpoint.
@@ -192,6 +203,9 @@ enum Command {
         /// The fast composer's fill: pyramid (the default) or local.
         #[arg(long, value_enum)]
         fill: Option<FillArg>,
+        /// Sample order under the budget (overrides the preset's).
+        #[arg(long, value_enum)]
+        order: Option<OrderArg>,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -489,7 +503,7 @@ fn main() -> Result<()> {
             }
         }
         Command::Host { state_dir, queue } => gleam_sim::relaybench::host_main(&state_dir, queue)?,
-        Command::EstimatorError { sweep: Sweep { maps_dir, maps, views }, policy, samples, sharpness, radius, fill, json } => {
+        Command::EstimatorError { sweep: Sweep { maps_dir, maps, views }, policy, samples, sharpness, radius, fill, order, json } => {
             let mut p = Policy::preset(&policy)?;
             if let Some(n) = samples {
                 p.samples_per_list = n;
@@ -504,6 +518,13 @@ fn main() -> Result<()> {
                 p.fill = match v {
                     FillArg::Pyramid => gleam_core::compose::FillMode::Pyramid,
                     FillArg::Local => gleam_core::compose::FillMode::Local,
+                };
+            }
+            if let Some(v) = order {
+                p.order = match v {
+                    OrderArg::CentreFirst => SampleOrder::CentreFirst,
+                    OrderArg::Stratified => SampleOrder::Stratified,
+                    OrderArg::Pooled => SampleOrder::Pooled,
                 };
             }
             p.validate()?;

@@ -7,14 +7,17 @@
 //!   the adjacent face across that edge, at the unfolded distance (equal to
 //!   `(R / 2) |c(x) - c(x_i)|_1`, see [`super`]). Sums are f64 (weights are
 //!   computed in f32, relative error 6e-8), so a texel reached by 10⁵
-//!   samples keeps its weighted mean to ~1e-7 relative.
+//!   samples keeps its weighted mean to ~1e-7 relative. For the presets'
+//!   radius (2 texels or less) a row's five candidate texels are weighed in
+//!   one vector ([`splat_face_small`]).
 //! * **A window of rows.** Composing from scratch, the samples are sorted by
-//!   texel, so the sums of the sample's own face live in a window of a few
-//!   rows (a few KiB, in L1) and a row is resolved as soon as the window has
-//!   passed it; contributions across edges are collected first and merged
-//!   into their rows. No sums are kept for the whole map. (The
-//!   [`IncrementalComposer`] keeps sums for every texel: it adds and
-//!   subtracts batches.)
+//!   texel (a radix sort) and copied side by side in that order, so the sums
+//!   of the sample's own face live in a window of a few rows (a few KiB, in
+//!   L1) and a row is resolved as soon as the window has passed it, visiting
+//!   only the columns given weight (bits a row); contributions across edges
+//!   are collected first and merged into their rows. No sums are kept for
+//!   the whole map. (The [`IncrementalComposer`] keeps sums for every texel:
+//!   it adds and subtracts batches.)
 //! * **Parts, one thread each.** Composing from scratch, the rows of the
 //!   map (over all faces) are cut into parts with about as many samples
 //!   each ([`FastComposer::with_threads`], default [`DEFAULT_THREADS`]). A
@@ -25,8 +28,9 @@
 //!   filled on one thread, its last two steps in parts again. The threads
 //!   are scoped to the call.
 //! * **Resolve.** As the reference: exact hits win, else `sum w u / sum w`.
-//!   Each resolved texel is written to the map, counted in the coverage and
-//!   seeds its parent in the fill's pyramid in the same step.
+//!   Each resolved texel is written to the map, marked reached (also as a
+//!   bit), counted in the coverage and seeds its parent in the fill's
+//!   pyramid in the same step.
 //! * **Fill**: the reference fills each empty texel with the nearest sample
 //!   by a search over all samples; this finds (nearly) the same in time
 //!   linear in the texels, with a pyramid of nearest seeds. A *seed* is a
@@ -39,8 +43,9 @@
 //!   the nearest of the seeds of its parent and the parent's three neighbours
 //!   on its side, and, on a face edge, of the coarse texels just across the
 //!   edge (seeds cross seams at every level);
-//!   the finest level copies its parent's seed (a search there would cost
-//!   more than the splat). Seeds and directions are `Vec4` and the nearest
+//!   the finest level copies its parent's seed into the texels not reached,
+//!   found by their bits (a search there would cost more than the splat).
+//!   Seeds and directions are `Vec4` and the nearest
 //!   candidate is chosen with selects, not branches (which one wins is
 //!   unpredictable); the dot products are summed in `Vec3::dot`'s order,
 //!   as the choice must not depend on it (see `dot4`). Measured against the brute-force search (test
@@ -171,6 +176,10 @@ pub struct FastComposer {
     /// Solid angle reached in each row (summed in row order, so the
     /// coverage does not depend on the parts).
     row_cover: Vec<f64>,
+    /// The reached flags again as bits, [`words`] words a row (all faces'
+    /// rows in order): the fill's last step visits only the texels not
+    /// reached, by their bits, instead of testing every texel.
+    reached_bits: Vec<u64>,
     /// Contributions across face edges: (texel, sums), sorted by texel
     /// before the rows are resolved.
     spill: Vec<(u32, DVec4)>,
@@ -179,17 +188,40 @@ pub struct FastComposer {
     exact: Vec<(u32, f32, Vec3)>,
     /// Pyramid levels above the finest (index 0 is the first coarser one).
     levels: Vec<Level>,
+    /// Per finest texel, `dot4` of its parent's centre (level 1) with its
+    /// own direction: the score it seeds its parent with, the same for
+    /// every composition at this resolution (empty without level 1).
+    parent_score: Vec<f32>,
+    /// Per level-1 texel, the score of its seed so far ([`NO_SEED_SCORE`]
+    /// for none): the emitter compares a child's [`Self::parent_score`]
+    /// with it, not two dot products.
+    l1_best: Vec<f32>,
     /// One face's reached flags as rows of bits, with a border of
     /// [`LOCAL`] texels (the finest level's local search).
     rowbits: Vec<u64>,
-    /// The valid samples placed on the cube, in input order: index into
-    /// the samples, sharpness weight ([`sharpness_weight`]), placement.
-    placed: Vec<(u32, f32, Placed)>,
+    /// The valid samples placed on the cube, in input order.
+    placed: Vec<Splat>,
     /// `texel << 32 | index into placed`, sorted, so the splat walks the
     /// accumulator in memory order (sampling orders such as the stratified
-    /// one are deliberately incoherent in space). Plain integers sort several
-    /// times faster than the placed records.
+    /// one are deliberately incoherent in space).
     order: Vec<u64>,
+    /// Scratch of the radix sort of [`Self::order`].
+    order_tmp: Vec<u64>,
+    /// The placed samples in [`Self::order`], side by side in the order the
+    /// splat reads them (looking each up by index in the splat took a fifth
+    /// of its time, measured: cache misses).
+    sorted: Vec<Splat>,
+}
+
+/// A placed sample, as the splat reads it.
+#[derive(Debug, Clone, Copy)]
+struct Splat {
+    /// Where it lies on the cube.
+    p: Placed,
+    /// Its weight factor: reliability times [`sharpness_weight`].
+    r: f32,
+    /// Its radiance.
+    radiance: Vec3,
 }
 
 impl Default for FastComposer {
@@ -207,12 +239,17 @@ impl FastComposer {
             geometry: None,
             parts: Vec::new(),
             row_cover: Vec::new(),
+            reached_bits: Vec::new(),
             spill: Vec::new(),
             exact: Vec::new(),
             levels: Vec::new(),
+            parent_score: Vec::new(),
+            l1_best: Vec::new(),
             rowbits: Vec::new(),
             placed: Vec::new(),
             order: Vec::new(),
+            order_tmp: Vec::new(),
+            sorted: Vec::new(),
         }
     }
 }
@@ -222,8 +259,21 @@ impl FastComposer {
         if self.geometry.as_ref().is_some_and(|g| g.res == res) {
             return;
         }
-        self.geometry = Some(CubeGeometry::new(res));
+        let geo = CubeGeometry::new(res);
         self.levels = if res > TOP_RES { pyramid(res.div_ceil(2)) } else { Vec::new() };
+        self.parent_score.clear();
+        self.l1_best.clear();
+        if let Some(l1) = self.levels.first() {
+            let cr = l1.res;
+            self.parent_score = (0..6 * res * res)
+                .map(|k| {
+                    let (f, j, i) = (k / (res * res), k / res % res, k % res);
+                    dot4(l1.dirs[(f * cr + j / 2) * cr + i / 2], geo.dirs[k].extend(0.0))
+                })
+                .collect();
+            self.l1_best = vec![NO_SEED_SCORE; l1.dirs.len()];
+        }
+        self.geometry = Some(geo);
     }
 }
 
@@ -245,6 +295,10 @@ trait Sink {
     /// of its face; `own`: the sample's own face (else an adjacent face,
     /// reached across an edge).
     fn add(&mut self, own: bool, j: usize, i: usize, k: usize, c: DVec4);
+    /// Columns `[i0, i1]` of row `j` of the sample's own face (`own`) or an
+    /// adjacent one are about to be given weight (called once a row
+    /// segment, before its [`Sink::add`]s).
+    fn touch(&mut self, own: bool, j: usize, i0: usize, i1: usize);
     /// An exact hit of texel `k`: weight `r` (signed), radiance `v`.
     fn exact(&mut self, k: u32, r: f32, v: Vec3);
 }
@@ -271,6 +325,8 @@ impl Sink for AccSink<'_> {
         self.count[k] += self.step;
     }
     #[inline(always)]
+    fn touch(&mut self, _own: bool, _j: usize, _i0: usize, _i1: usize) {}
+    #[inline(always)]
     fn exact(&mut self, k: u32, r: f32, v: Vec3) {
         self.exact.push((k, r, v));
     }
@@ -282,9 +338,11 @@ impl Sink for AccSink<'_> {
 struct WindowSink<'a> {
     /// `mask + 1` rows of sums; row `j` of the face lives in slot `j & mask`.
     rows: &'a mut [DVec4],
-    /// Per slot, the columns given any weight, `[lo, hi)` (`lo >= hi`: none),
-    /// so a row's resolve scans only those.
-    used: &'a mut [(u32, u32)],
+    /// Per slot, the columns given any weight as bits, [`words`] words a
+    /// slot (column `i`: bit `i % 64` of word `i / 64`), so a row's resolve
+    /// visits only those: a span from the first to the last would cover
+    /// most of the row, as about 25 samples reach each one at the SV budget.
+    used: &'a mut [u64],
     /// Slots minus one (a power of two minus one).
     mask: usize,
     /// Face resolution.
@@ -299,12 +357,15 @@ impl Sink for WindowSink<'_> {
     #[inline(always)]
     fn add(&mut self, own: bool, j: usize, i: usize, k: usize, c: DVec4) {
         if own {
-            let slot = j & self.mask;
-            self.rows[slot * self.res + i] += c;
-            let u = &mut self.used[slot];
-            *u = (u.0.min(i as u32), u.1.max(i as u32 + 1));
+            self.rows[(j & self.mask) * self.res + i] += c;
         } else {
             self.spill.push((k as u32, c));
+        }
+    }
+    #[inline(always)]
+    fn touch(&mut self, own: bool, j: usize, i0: usize, i1: usize) {
+        if own {
+            set_bits(&mut self.used[(j & self.mask) * words(self.res)..][..words(self.res)], i0, i1);
         }
     }
     #[inline(always)]
@@ -313,10 +374,15 @@ impl Sink for WindowSink<'_> {
     }
 }
 
-/// `floor(x)` for `|x| < 4096` without a libm call.
+/// `floor(x)`, exactly, for finite `|x| < 2^31`, without a libm call:
+/// truncation, one less where that rounded up. (It was `(x + 4096) as i32 -
+/// 4096`, which rounds `x` to 2^-11 first: within 0.0005 below an integer it
+/// gave that integer, so the splat reached texels up to 0.0005 texel beyond
+/// the radius.)
 #[inline]
 fn floor_small(x: f32) -> i32 {
-    (x + 4096.0) as i32 - 4096
+    let t = x as i32;
+    t - i32::from(t as f32 > x)
 }
 
 /// Which parts of a sample's splat to make.
@@ -330,25 +396,15 @@ enum Parts {
     Across,
 }
 
-/// Adds sample `s`, placed at `p`, to its own face and, within reach of an
+/// Adds sample `s` to its own face and, within reach of an
 /// edge, to the adjacent face unfolded about that edge (or only the `parts`
 /// asked for); `sign` +1 adds, -1 takes the sample out again.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn splat_sample<S: Sink>(
-    sink: &mut S,
-    s: &Sample,
-    p: &Placed,
-    wscale: f32,
-    res: usize,
-    params: &ComposeParams,
-    half: f32,
-    sign: f64,
-    parts: Parts,
-) {
-    let radius = params.radius;
+fn splat_sample<S: Sink>(sink: &mut S, s: &Splat, res: usize, params: &ComposeParams, half: f32, sign: f64, parts: Parts) {
+    let (radius, p) = (params.radius, &s.p);
     if parts != Parts::Across {
-        splat_face(sink, s, wscale, p.face, p.px, p.py, res, radius, sign, true);
+        splat_face(sink, s, p.face, p.px, p.py, res, radius, sign, true);
     }
     // Far from every edge (the common case) nothing crosses one: each edge
     // is `px`, `py`, `R - px` or `R - py` texels away (the margin covers
@@ -372,19 +428,30 @@ fn splat_sample<S: Sink>(
         q[a2] = s2;
         q[a] = sa * (1.0 + gap);
         let (sc, tc) = f2.coords_on_plane(q);
-        splat_face(sink, s, wscale, f2, (sc + 1.0) * half, (tc + 1.0) * half, res, radius, sign, false);
+        splat_face(sink, s, f2, (sc + 1.0) * half, (tc + 1.0) * half, res, radius, sign, false);
     }
 }
 
-/// Adds sample `s` (weight factor `wscale`) to the texels of `face` within
-/// Manhattan distance `radius` of `(px, py)` (texel units; may lie off the
-/// face for an unfolded neighbour), walked as row slices.
+/// Adds sample `s` to the texels of `face` within Manhattan distance
+/// `radius` of `(px, py)` (texel units; may lie off the face for an
+/// unfolded neighbour).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn splat_face<S: Sink>(sink: &mut S, s: &Sample, wscale: f32, face: Face, px: f32, py: f32, res: usize, radius: f32, sign: f64, own: bool) {
+fn splat_face<S: Sink>(sink: &mut S, s: &Splat, face: Face, px: f32, py: f32, res: usize, radius: f32, sign: f64, own: bool) {
+    if radius <= SMALL_RADIUS {
+        splat_face_small(sink, s, face, px, py, res, radius, sign, own);
+    } else {
+        splat_face_rows(sink, s, face, px, py, res, radius, sign, own);
+    }
+}
+
+/// [`splat_face`] for any radius, walked as row slices.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn splat_face_rows<S: Sink>(sink: &mut S, s: &Splat, face: Face, px: f32, py: f32, res: usize, radius: f32, sign: f64, own: bool) {
     let base = face as usize * res * res;
     let u = s.radiance.as_dvec3().extend(1.0) * sign;
-    let r = s.reliability * wscale;
+    let r = s.r;
     let (ix, iy) = (floor_small(px), floor_small(py));
     let (fx, fy) = (px - ix as f32, py - iy as f32);
     let res_i = res as i32;
@@ -408,6 +475,7 @@ fn splat_face<S: Sink>(sink: &mut S, s: &Sample, wscale: f32, face: Face, px: f3
             continue;
         }
         let row = base + j as usize * res;
+        sink.touch(own, j as usize, i0 as usize, i1 as usize);
         let mut dx = (i0 - ix) as f32 + 0.5 - fx;
         for i in i0 as usize..=i1 as usize {
             let d = dx.abs() + dy;
@@ -417,6 +485,74 @@ fn splat_face<S: Sink>(sink: &mut S, s: &Sample, wscale: f32, face: Face, px: f3
                 continue;
             }
             sink.add(own, j as usize, i, row + i, u * f64::from(r / d));
+        }
+    }
+}
+
+/// The largest radius [`splat_face_small`] takes: its texels lie in the
+/// 5x5 texels around the sample's own.
+const SMALL_RADIUS: f32 = 2.0;
+
+/// [`splat_face`] for a radius of at most [`SMALL_RADIUS`] (the presets'
+/// 2): the distances of a row's five candidate columns in one vector, its
+/// columns within the radius as a mask (a contiguous run), their weights in
+/// one division, instead of a range and a division per texel. The texels
+/// and the order of their contributions are those of [`splat_face_rows`]
+/// (test `small_splat_reaches_the_texels_of_the_general_one`); a distance
+/// is `|dx| + dy` with `dx` computed directly rather than stepped, so a
+/// weight may differ from it in the last bit.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, face: Face, px: f32, py: f32, res: usize, radius: f32, sign: f64, own: bool) {
+    let base = face as usize * res * res;
+    let u = s.radiance.as_dvec3().extend(1.0) * sign;
+    let r = s.r;
+    let (ix, iy) = (floor_small(px), floor_small(py));
+    let (fx, fy) = (px - ix as f32, py - iy as f32);
+    let res_i = res as i32;
+    // Columns ix - 2 ..= ix + 1 in `dx4`, ix + 2 in `dx5`.
+    let dx4 = (Vec4::new(-1.5, -0.5, 0.5, 1.5) - Vec4::splat(fx)).abs();
+    let dx5 = (2.5 - fx).abs();
+    // Columns on the face, as a mask of the five.
+    let mut on_face = 0u32;
+    for n in 0..5 {
+        let i = ix - 2 + n;
+        on_face |= u32::from(i >= 0 && i < res_i) << n;
+    }
+    if on_face == 0 {
+        return;
+    }
+    for dj in -2..=2 {
+        let j = iy + dj;
+        if j < 0 || j >= res_i {
+            continue;
+        }
+        let dy = (dj as f32 + 0.5 - fy).abs();
+        if dy > radius {
+            continue;
+        }
+        let d4 = dx4 + Vec4::splat(dy);
+        let d5 = dx5 + dy;
+        let m = (d4.cmple(Vec4::splat(radius)).bitmask() | (u32::from(d5 <= radius) << 4)) & on_face;
+        if m == 0 {
+            continue;
+        }
+        let row = base + j as usize * res;
+        let (first, last) = (m.trailing_zeros() as i32, 31 - m.leading_zeros() as i32);
+        sink.touch(own, j as usize, (ix - 2 + first) as usize, (ix - 2 + last) as usize);
+        let near = (d4.cmplt(Vec4::splat(EXACT_HIT)).bitmask() | (u32::from(d5 < EXACT_HIT) << 4)) & m;
+        let w4 = (Vec4::splat(r) / d4).to_array();
+        let w = [w4[0], w4[1], w4[2], w4[3], r / d5];
+        let mut bits = m;
+        while bits != 0 {
+            let n = bits.trailing_zeros();
+            bits &= bits - 1;
+            let i = (ix - 2 + n as i32) as usize;
+            if near & (1 << n) != 0 {
+                sink.exact((row + i) as u32, r * sign as f32, s.radiance);
+            } else {
+                sink.add(own, j as usize, i, row + i, u * f64::from(w[n as usize]));
+            }
         }
     }
 }
@@ -442,9 +578,8 @@ impl Composer for FastComposer {
         {
             // Across edges only: no window rows are written.
             let mut sink = WindowSink { rows: &mut [], used: &mut [], mask: 0, res, spill: &mut self.spill, exact: &mut self.exact };
-            for &o in &self.order {
-                let (idx, w, p) = self.placed[(o & 0xffff_ffff) as usize];
-                splat_sample(&mut sink, &samples[idx as usize], &p, w, res, params, half, 1.0, Parts::Across);
+            for s in &self.sorted {
+                splat_sample(&mut sink, s, res, params, half, 1.0, Parts::Across);
             }
         }
         self.spill.sort_by_key(|e| e.0);
@@ -456,6 +591,7 @@ impl Composer for FastComposer {
         out.cubemap.texels.resize(n, Vec3::ZERO);
         out.reached.resize(n, false);
         self.row_cover.resize(6 * res, 0.0);
+        self.reached_bits.resize(6 * res * words(res), 0);
         if self.parts.len() < parts {
             self.parts.resize_with(parts, PartScratch::default);
         }
@@ -463,6 +599,11 @@ impl Composer for FastComposer {
         // Every per-row buffer split at the parts' bounds: each part owns
         // its rows of the map, of the reached flags, of the row coverage and
         // of pyramid levels 1 and 2.
+        let mut l1_best = match self.levels.first().map(|l| l.res) {
+            Some(lr) => split_at_bounds(&mut self.l1_best, &bounds.iter().map(|&g| coarse_row(g, res, lr)).collect::<Vec<_>>(), lr),
+            None => bounds.windows(2).map(|_| &mut [][..]).collect(),
+        }
+        .into_iter();
         let (l1, l2) = match self.levels.as_mut_slice() {
             [] => (None, None),
             [a] => (Some(a), None),
@@ -473,12 +614,22 @@ impl Composer for FastComposer {
         let texels = split_at_bounds(&mut out.cubemap.texels, &bounds, res);
         let reached = split_at_bounds(&mut out.reached, &bounds, res);
         let covers = split_at_bounds(&mut self.row_cover, &bounds, 1);
-        let input = SplatInput { samples, params, order: &self.order, placed: &self.placed, spill: &self.spill, exact: &self.exact };
+        let mut bits = split_at_bounds(&mut self.reached_bits, &bounds, words(res)).into_iter();
+        let input = SplatInput { params, order: &self.order, sorted: &self.sorted, spill: &self.spill, exact: &self.exact };
         let mut jobs = Vec::with_capacity(parts);
         for ((((w, t), r), c), scratch) in bounds.windows(2).zip(texels).zip(reached).zip(covers).zip(&mut self.parts) {
             jobs.push(SplatJob {
                 rows: (w[0], w[1]),
-                em: Emitter::new(t, r, c, w[0], l1_parts.next().flatten(), res, geo),
+                em: Emitter::new(
+                    t,
+                    (r, bits.next().unwrap_or_default()),
+                    c,
+                    w[0],
+                    (l1_parts.next().flatten(), l1_best.next().unwrap_or_default()),
+                    &self.parent_score,
+                    res,
+                    geo,
+                ),
                 l2: l2_parts.next().flatten(),
                 scratch,
             });
@@ -590,14 +741,12 @@ fn level_parts<'a>(level: Option<&'a mut Level>, bounds: &[usize], res: usize) -
 
 /// What every part of the splat reads.
 struct SplatInput<'a> {
-    /// The samples.
-    samples: &'a [Sample],
     /// Composition parameters.
     params: &'a ComposeParams,
     /// Sample order by texel (see [`FastComposer::order`]).
     order: &'a [u64],
-    /// The placed samples.
-    placed: &'a [(u32, f32, Placed)],
+    /// The placed samples in that order.
+    sorted: &'a [Splat],
     /// Contributions across edges, sorted by texel.
     spill: &'a [(u32, DVec4)],
     /// Exact hits across edges, sorted by texel.
@@ -633,8 +782,9 @@ struct PartScratch {
     /// rows of the face being splatted (a few KiB: it stays in L1, where
     /// sums for every texel would not). All zero between rows.
     rows: Vec<DVec4>,
-    /// Per window slot: the columns given any weight, `[lo, hi)`.
-    used: Vec<(u32, u32)>,
+    /// Per window slot: the columns given any weight, as bits
+    /// ([`WindowSink::used`]).
+    used: Vec<u64>,
     /// Exact hits on the samples' own faces, made in texel order by the
     /// window pass.
     exact_own: Vec<(u32, f32, Vec3)>,
@@ -658,7 +808,7 @@ fn window_pass((a, b): (usize, usize), input: &SplatInput<'_>, scratch: &mut Par
     scratch.rows.clear();
     scratch.rows.resize(slots * res, DVec4::ZERO);
     scratch.used.clear();
-    scratch.used.resize(slots, EMPTY_SPAN);
+    scratch.used.resize(slots * words(res), 0);
     scratch.exact_own.clear();
     let PartScratch { rows, used, exact_own } = scratch;
     let mut rr = RowResolver {
@@ -687,16 +837,17 @@ fn window_pass((a, b): (usize, usize), input: &SplatInput<'_>, scratch: &mut Par
                 if flushed < lo {
                     discard(rows, used, slot, res);
                 } else {
-                    resolve_row(&mut rows[slot * res..][..res], &mut used[slot], input, exact_own, &mut rr, (f, flushed), em);
+                    let w = words(res);
+                    resolve_row(&mut rows[slot * res..][..res], &mut used[slot * w..][..w], input, exact_own, &mut rr, (f, flushed), em);
                 }
                 flushed += 1;
             }
             let Some((o, _)) = sample else { break };
-            let (idx, w, p) = input.placed[(o & 0xffff_ffff) as usize];
+            let _ = o;
             // The sample's own face only: its contributions across edges
             // are in the spill already.
             let mut sink = WindowSink { rows, used, mask, res, spill: &mut Vec::new(), exact: exact_own };
-            splat_sample(&mut sink, &input.samples[idx as usize], &p, w, res, params, half, 1.0, Parts::Own);
+            splat_sample(&mut sink, &input.sorted[next], res, params, half, 1.0, Parts::Own);
             next += 1;
         }
         // Rows below the part's (another part resolves them).
@@ -707,15 +858,45 @@ fn window_pass((a, b): (usize, usize), input: &SplatInput<'_>, scratch: &mut Par
 }
 
 /// Clears window slot `slot` (faces of `res`) without resolving it.
-fn discard(rows: &mut [DVec4], used: &mut [(u32, u32)], slot: usize, res: usize) {
-    let (lo, hi) = std::mem::replace(&mut used[slot], EMPTY_SPAN);
-    if lo < hi {
-        rows[slot * res + lo as usize..slot * res + hi as usize].fill(DVec4::ZERO);
+fn discard(rows: &mut [DVec4], used: &mut [u64], slot: usize, res: usize) {
+    let w = words(res);
+    for_bits(&mut used[slot * w..][..w], |i| rows[slot * res + i] = DVec4::ZERO);
+}
+
+/// Words of column bits a row of `res` columns takes.
+#[inline(always)]
+fn words(res: usize) -> usize {
+    res.div_ceil(64)
+}
+
+/// Sets the bits of columns `i0..=i1` (`i0 <= i1`).
+#[inline(always)]
+fn set_bits(bits: &mut [u64], i0: usize, i1: usize) {
+    let (w0, w1) = (i0 / 64, i1 / 64);
+    let lo = u64::MAX << (i0 % 64);
+    let hi = u64::MAX >> (63 - i1 % 64);
+    if w0 == w1 {
+        bits[w0] |= lo & hi;
+    } else {
+        bits[w0] |= lo;
+        for b in &mut bits[w0 + 1..w1] {
+            *b = u64::MAX;
+        }
+        bits[w1] |= hi;
     }
 }
 
-/// A window slot's column span with no column.
-const EMPTY_SPAN: (u32, u32) = (u32::MAX, 0);
+/// Calls `f` with each set column, in increasing order, and clears the bits.
+#[inline(always)]
+fn for_bits(bits: &mut [u64], mut f: impl FnMut(usize)) {
+    for (w, b) in bits.iter_mut().enumerate() {
+        let mut m = std::mem::take(b);
+        while m != 0 {
+            f(w * 64 + m.trailing_zeros() as usize);
+            m &= m - 1;
+        }
+    }
+}
 
 /// Where the row resolves are in the sorted spill and exact-hit lists.
 struct RowResolver {
@@ -736,6 +917,8 @@ struct Emitter<'a> {
     texels: &'a mut [Vec3],
     /// The composition's reached flags, from row `g0` on.
     reached: &'a mut [bool],
+    /// The same as bits ([`FastComposer::reached_bits`]), from row `g0` on.
+    bits: &'a mut [u64],
     /// Solid angle emitted in each row, steradians, from row `g0` on.
     row_cover: &'a mut [f64],
     /// Solid angle emitted in the current row so far.
@@ -745,6 +928,11 @@ struct Emitter<'a> {
     /// Level 1 of the pyramid, the rows of the parents of those held
     /// (`None` when the finest level is the top).
     l1: Option<RowsMut<'a>>,
+    /// The score of each of `l1`'s seeds so far (the same rows).
+    l1_best: &'a mut [f32],
+    /// Per finest texel, the score it seeds its parent with
+    /// ([`FastComposer::parent_score`]).
+    parent_score: &'a [f32],
     /// Face resolution.
     res: usize,
     /// Each finest texel's direction.
@@ -757,27 +945,53 @@ impl<'a> Emitter<'a> {
     /// An emitter of the rows from global row `g0` on that `texels`,
     /// `reached` and `row_cover` hold, `l1` the rows of their parents;
     /// clears their reached flags and seeds.
+    #[allow(clippy::too_many_arguments)]
     fn new(
         texels: &'a mut [Vec3],
-        reached: &'a mut [bool],
+        (reached, bits): (&'a mut [bool], &'a mut [u64]),
         row_cover: &'a mut [f64],
         g0: usize,
-        l1: Option<RowsMut<'a>>,
+        (l1, l1_best): (Option<RowsMut<'a>>, &'a mut [f32]),
+        parent_score: &'a [f32],
         res: usize,
         geo: &'a CubeGeometry,
     ) -> Emitter<'a> {
         reached.fill(false);
+        bits.fill(0);
         row_cover.fill(0.0);
         let mut l1 = l1;
         if let Some(l) = l1.as_mut() {
             l.seed.fill(NO_SEED);
+            l1_best.fill(NO_SEED_SCORE);
         }
-        Emitter { texels, reached, row_cover, covered: 0.0, g0, l1, res, dirs: &geo.dirs, solid_angle: &geo.solid_angle }
+        Emitter {
+            texels,
+            reached,
+            bits,
+            row_cover,
+            covered: 0.0,
+            g0,
+            l1,
+            l1_best,
+            parent_score,
+            res,
+            dirs: &geo.dirs,
+            solid_angle: &geo.solid_angle,
+        }
     }
 
     /// Texel `k`, column `i` of row `j` of face `f`, is reached, with value `v`.
     #[inline(always)]
     fn emit(&mut self, f: usize, j: usize, i: usize, k: usize, v: Vec3) {
+        let w = words(self.res);
+        self.bits[(f * self.res + j - self.g0) * w + i / 64] |= 1 << (i % 64);
+        self.emit_unmarked(f, j, i, k, v);
+    }
+
+    /// [`Self::emit`] but for the reached bit, which the caller sets
+    /// ([`Self::mark`]).
+    #[inline(always)]
+    fn emit_unmarked(&mut self, f: usize, j: usize, i: usize, k: usize, v: Vec3) {
         let local = k - self.g0 * self.res;
         self.texels[local] = v;
         self.reached[local] = true;
@@ -786,13 +1000,22 @@ impl<'a> Emitter<'a> {
             // The reached child nearest to its parent's centre seeds the
             // parent (measured: lower log error than the first reached
             // child, docs/results.md).
+            // The scores are `dot4(centre, seed)`, precomputed: the same
+            // choice as `consider` makes.
             let cr = l1.res;
-            let c = (f * cr + j / 2) * cr + i / 2;
-            let centre = l1.dirs[c];
-            let at = c - l1.g0 * cr;
-            let mut best = dot4(centre, l1.seed[at]);
-            consider(centre, &mut best, &mut l1.seed[at], &mut l1.value[at], self.dirs[k].extend(0.0), v.extend(0.0));
+            let at = (f * cr + j / 2) * cr + i / 2 - l1.g0 * cr;
+            let (score, best) = (self.parent_score[k], &mut self.l1_best[at]);
+            let m = Vec4::splat(score).cmpgt(Vec4::splat(*best));
+            *best = best.max(score);
+            l1.seed[at] = Vec4::select(m, self.dirs[k].extend(0.0), l1.seed[at]);
+            l1.value[at] = Vec4::select(m, v.extend(0.0), l1.value[at]);
         }
+    }
+
+    /// Sets the reached bits `bits` of word `q` of row `j` of face `f`.
+    #[inline(always)]
+    fn mark(&mut self, f: usize, j: usize, q: usize, bits: u64) {
+        self.bits[(f * self.res + j - self.g0) * words(self.res) + q] |= bits;
     }
 
     /// Row `g` (global) is complete: records its covered solid angle.
@@ -810,7 +1033,7 @@ impl<'a> Emitter<'a> {
 /// (rows another part resolves).
 fn resolve_row(
     row: &mut [DVec4],
-    span: &mut (u32, u32),
+    used: &mut [u64],
     input: &SplatInput<'_>,
     own: &[(u32, f32, Vec3)],
     rr: &mut RowResolver,
@@ -821,12 +1044,11 @@ fn resolve_row(
     let res = row.len();
     let k0 = (f * res + j) * res;
     let end = k0 + res;
-    let mut span = std::mem::replace(span, EMPTY_SPAN);
     while rr.next_spill < spill.len() && (spill[rr.next_spill].0 as usize) < end {
         let (k, c) = spill[rr.next_spill];
-        let i = k - k0 as u32;
-        row[i as usize] += c;
-        span = (span.0.min(i), span.1.max(i + 1));
+        let i = (k - k0 as u32) as usize;
+        row[i] += c;
+        used[i / 64] |= 1 << (i % 64);
         rr.next_spill += 1;
     }
     while rr.next_own < own.len() && (own[rr.next_own].0 as usize) < k0 {
@@ -835,15 +1057,23 @@ fn resolve_row(
     let in_row = |list: &[(u32, f32, Vec3)], at: usize| at < list.len() && (list[at].0 as usize) < end;
     if !in_row(exact, rr.next_exact) && !in_row(own, rr.next_own) {
         // The common case: IDW sums only.
-        for i in span.0..span.1.max(span.0) {
-            let a = std::mem::take(&mut row[i as usize]);
-            if a.w > 0.0 {
-                em.emit(f, j, i as usize, k0 + i as usize, (a.truncate() * (1.0 / a.w)).as_vec3());
+        for (q, b) in used.iter_mut().enumerate() {
+            let (mut m, mut hit) = (std::mem::take(b), 0u64);
+            while m != 0 {
+                let i = q * 64 + m.trailing_zeros() as usize;
+                m &= m - 1;
+                let a = std::mem::take(&mut row[i]);
+                if a.w > 0.0 {
+                    hit |= 1 << (i % 64);
+                    em.emit_unmarked(f, j, i, k0 + i, (a.truncate() * (1.0 / a.w)).as_vec3());
+                }
             }
+            em.mark(f, j, q, hit);
         }
         em.end_row(f * res + j);
         return;
     }
+    used.fill(0);
     for (i, a) in row.iter_mut().enumerate() {
         let k = k0 + i;
         let a = std::mem::take(a);
@@ -870,8 +1100,13 @@ fn resolve_row(
 /// (one part per thread).
 pub const MAX_THREADS: usize = 16;
 
-/// Threads a [`FastComposer`] uses by default.
-pub const DEFAULT_THREADS: usize = 2;
+/// Threads a [`FastComposer`] uses by default: one. On this project's
+/// machine a scoped thread costs tens of microseconds to spawn and join
+/// (`cargo bench -p gleam-core --bench compose -- thread-spawn`), twice a
+/// composition, where each part of an SV composition takes 0.1 to 0.3 ms:
+/// two threads took longer than one (`-- fast-threads`, docs/results.md).
+/// [`FastComposer::with_threads`] asks for more where threads are cheaper.
+pub const DEFAULT_THREADS: usize = 1;
 
 /// Faces smaller than this are composed in one part (a thread costs more
 /// than it saves).
@@ -938,17 +1173,19 @@ impl FastComposer {
         let res = params.face_res;
         self.order.clear();
         self.placed.clear();
-        for (idx, s) in samples.iter().enumerate() {
+        for s in samples {
             if !sample_is_valid(s) {
                 continue;
             }
             if let Some(p) = place(s.dir, res) {
                 let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
                 self.order.push(((key as u64) << 32) | self.placed.len() as u64);
-                self.placed.push((idx as u32, sharpness_weight(s, res, params), p));
+                self.placed.push(Splat { p, r: s.reliability * sharpness_weight(s, res, params), radiance: s.radiance });
             }
         }
-        self.order.sort_unstable();
+        radix_sort_by_texel(&mut self.order, &mut self.order_tmp, 6 * res * res);
+        self.sorted.clear();
+        self.sorted.extend(self.order.iter().map(|&o| self.placed[(o & 0xffff_ffff) as usize]));
     }
 
     /// After the reached texels were emitted (covering `covered`
@@ -970,6 +1207,37 @@ impl FastComposer {
         let fill_ms = lap.lap_ms();
         out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
         out.times = StageTimes { splat_ms, resolve_ms, fill_ms, ..StageTimes::default() };
+    }
+}
+
+/// Sorts `order` (`texel << 32 | index`, the indices distinct and
+/// increasing, texels below `texels`) as `sort_unstable` would: a stable
+/// least-significant-digit radix sort of the texels, 11 bits a pass (two
+/// passes up to faces of 836 texels), in time linear in the entries.
+/// `tmp` is scratch.
+fn radix_sort_by_texel(order: &mut Vec<u64>, tmp: &mut Vec<u64>, texels: usize) {
+    const BITS: u32 = 11;
+    let key_bits = usize::BITS - texels.saturating_sub(1).leading_zeros();
+    tmp.clear();
+    tmp.resize(order.len(), 0);
+    let mut count = [0usize; 1 << BITS];
+    let mut shift = 32;
+    while shift < 32 + key_bits {
+        count.fill(0);
+        for &o in order.iter() {
+            count[((o >> shift) & ((1 << BITS) - 1)) as usize] += 1;
+        }
+        let mut at = 0;
+        for c in &mut count {
+            at += std::mem::replace(c, at);
+        }
+        for &o in order.iter() {
+            let d = ((o >> shift) & ((1 << BITS) - 1)) as usize;
+            tmp[count[d]] = o;
+            count[d] += 1;
+        }
+        std::mem::swap(order, tmp);
+        shift += BITS;
     }
 }
 
@@ -995,6 +1263,18 @@ fn dot4(d: Vec4, s: Vec4) -> f32 {
     d.x * s.x + d.y * s.y + d.z * s.z + d.w * s.w
 }
 
+/// [`dot4`] of `d` with each of `s`, four at once: lane `n` is
+/// `d.x s[n].x + d.y s[n].y + d.z s[n].z + d.w s[n].w` summed in that
+/// order, the same as `dot4(d, s[n])` bit for bit.
+#[inline(always)]
+fn dot4x4(d: Vec4, s: [Vec4; 4]) -> Vec4 {
+    let lane = |c: fn(&Vec4) -> f32| Vec4::new(c(&s[0]), c(&s[1]), c(&s[2]), c(&s[3]));
+    Vec4::splat(d.x) * lane(|v| v.x)
+        + Vec4::splat(d.y) * lane(|v| v.y)
+        + Vec4::splat(d.z) * lane(|v| v.z)
+        + Vec4::splat(d.w) * lane(|v| v.w)
+}
+
 /// Of the seeds of coarse texels `c`, the one nearest to `d` (ties: the
 /// first): four independent dot products and a tree of selects, rather
 /// than a chain of [`consider`]s.
@@ -1002,7 +1282,7 @@ fn dot4(d: Vec4, s: Vec4) -> f32 {
 fn nearest_of_4(d: Vec4, c: [usize; 4], coarse: &Level) -> (f32, Vec4, Vec4) {
     let seed = c.map(|k| coarse.seed[k]);
     let value = c.map(|k| coarse.value[k]);
-    let score = seed.map(|s| dot4(d, s));
+    let score = dot4x4(d, seed).to_array();
     let pick = |a: (f32, Vec4, Vec4), b: (f32, Vec4, Vec4)| {
         let m = Vec4::splat(b.0).cmpgt(Vec4::splat(a.0));
         (a.0.max(b.0), Vec4::select(m, b.1, a.1), Vec4::select(m, b.2, a.2))
@@ -1027,6 +1307,23 @@ fn pull_rows(fine_seed: &[Vec4], fine_value: &[Vec4], fg0: usize, fr: usize, out
             let c = g * cr + i;
             let d = out.dirs[c];
             let (mut best, mut seed, mut value) = (NO_SEED_SCORE, NO_SEED, Vec4::ZERO);
+            if rows[1] != rows[0] && 2 * i + 1 < fr {
+                // All four children: their scores at once, then the same
+                // choices as four `consider`s in turn.
+                let (r0, r1) = ((f * fr + rows[0] - fg0) * fr + 2 * i, (f * fr + rows[1] - fg0) * fr + 2 * i);
+                let ks = [r0, r0 + 1, r1, r1 + 1];
+                let s4 = ks.map(|k| fine_seed[k]);
+                let score = dot4x4(d, s4).to_array();
+                for n in 0..4 {
+                    let m = Vec4::splat(score[n]).cmpgt(Vec4::splat(best));
+                    best = best.max(score[n]);
+                    seed = Vec4::select(m, s4[n], seed);
+                    value = Vec4::select(m, fine_value[ks[n]], value);
+                }
+                out.seed[c - out.g0 * cr] = seed;
+                out.value[c - out.g0 * cr] = value;
+                continue;
+            }
             for (n, &fj) in rows.iter().enumerate() {
                 if n == 1 && fj == rows[0] {
                     break;
@@ -1111,8 +1408,8 @@ struct FillJob<'a> {
     l1: RowsMut<'a>,
     /// The part's rows of the map, from global row `t0` on.
     texels: &'a mut [Vec3],
-    /// Their reached flags.
-    reached: &'a [bool],
+    /// Their reached flags as bits ([`FastComposer::reached_bits`]).
+    bits: &'a [u64],
     /// The first global row of `texels`.
     t0: usize,
 }
@@ -1169,19 +1466,18 @@ impl FastComposer {
             let s = split_at_bounds(seed, &bounds, *lr);
             let v = split_at_bounds(value, &bounds, *lr);
             let t = split_at_bounds(texels, &fine, res);
-            let r = split_rows(reached, &fine, res);
+            let r = split_rows(&self.reached_bits, &fine, words(res));
             let mut jobs = Vec::with_capacity(bounds.len() - 1);
-            for ((((w, fw), (seed, value)), texels), reached) in
-                bounds.windows(2).zip(fine.windows(2)).zip(s.into_iter().zip(v)).zip(t).zip(r)
+            for ((((w, fw), (seed, value)), texels), bits) in bounds.windows(2).zip(fine.windows(2)).zip(s.into_iter().zip(v)).zip(t).zip(r)
             {
-                jobs.push(FillJob { l1: RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value, seams }, texels, reached, t0: fw[0] });
+                jobs.push(FillJob { l1: RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value, seams }, texels, bits, t0: fw[0] });
             }
             run_jobs(jobs, |mut job| {
                 if let Some(l2) = l2 {
                     push_rows(&mut job.l1, l2);
                 }
                 if mode == FillMode::Pyramid {
-                    copy_parents(job.texels, job.reached, job.t0, res, &job.l1);
+                    copy_parents(job.texels, job.bits, job.t0, res, &job.l1);
                 }
             });
         }
@@ -1278,24 +1574,21 @@ impl FastComposer {
 /// parent's seed value, from `l1`, which holds their parents' rows (the
 /// parent's seed is within one parent texel of the nearest, and a search
 /// here would cost more than the whole splat).
-fn copy_parents(texels: &mut [Vec3], reached: &[bool], t0: usize, res: usize, l1: &RowsMut<'_>) {
+fn copy_parents(texels: &mut [Vec3], bits: &[u64], t0: usize, res: usize, l1: &RowsMut<'_>) {
     let cr = l1.res;
-    for (n, (row, rrow)) in texels.chunks_exact_mut(res).zip(reached.chunks_exact(res)).enumerate() {
+    let w = words(res);
+    for (n, (row, brow)) in texels.chunks_exact_mut(res).zip(bits.chunks_exact(w)).enumerate() {
         let (f, j) = ((t0 + n) / res, (t0 + n) % res);
         let prow = &l1.value[((f * cr + (j / 2).min(cr - 1)) - l1.g0) * cr..][..cr];
-        if res == 2 * cr {
-            // Selects, not branches: which texels are reached is
-            // unpredictable.
-            for ((pair, rpair), p) in row.chunks_exact_mut(2).zip(rrow.chunks_exact(2)).zip(prow) {
-                let p = p.truncate();
-                pair[0] = if rpair[0] { pair[0] } else { p };
-                pair[1] = if rpair[1] { pair[1] } else { p };
-            }
-        } else {
-            for (i, (t, &r)) in row.iter_mut().zip(rrow).enumerate() {
-                if !r {
-                    *t = prow[(i / 2).min(cr - 1)].truncate();
-                }
+        // The texels not reached, by their bits (which they are is
+        // unpredictable: no test per texel).
+        for (q, &b) in brow.iter().enumerate() {
+            let valid = if (q + 1) * 64 <= res { u64::MAX } else { u64::MAX >> (64 - res % 64) };
+            let mut m = !b & valid;
+            while m != 0 {
+                let i = q * 64 + m.trailing_zeros() as usize;
+                row[i] = prow[(i / 2).min(cr - 1)].truncate();
+                m &= m - 1;
             }
         }
     }
@@ -1478,8 +1771,18 @@ impl IncrementalComposer {
         out.cubemap.texels.resize(n, Vec3::ZERO);
         out.reached.resize(n, false);
         inner.row_cover.resize(6 * res, 0.0);
+        inner.reached_bits.resize(6 * res * words(res), 0);
         let l1 = inner.levels.first_mut().map(all_rows);
-        let mut em = Emitter::new(&mut out.cubemap.texels, &mut out.reached, &mut inner.row_cover, 0, l1, res, geo);
+        let mut em = Emitter::new(
+            &mut out.cubemap.texels,
+            (&mut out.reached, &mut inner.reached_bits),
+            &mut inner.row_cover,
+            0,
+            (l1, &mut inner.l1_best),
+            &inner.parent_score,
+            res,
+            geo,
+        );
         for f in 0..6 {
             for j in 0..res {
                 for i in 0..res {
@@ -1513,9 +1816,8 @@ impl IncrementalComposer {
         self.exact.clear();
         let mut sink =
             AccSink { acc: &mut self.acc, count: &mut self.count, step: if sign < 0.0 { -1 } else { 1 }, exact: &mut self.exact };
-        for &o in &self.inner.order {
-            let (idx, w, p) = self.inner.placed[(o & 0xffff_ffff) as usize];
-            splat_sample(&mut sink, &samples[idx as usize], &p, w, res, params, half, sign, Parts::All);
+        for s in &self.inner.sorted {
+            splat_sample(&mut sink, s, res, params, half, sign, Parts::All);
         }
         for &(k, r, v) in &self.exact {
             let k = k as usize;
@@ -1608,5 +1910,71 @@ impl NearestGrid {
             }
         }
         Some((&self.payload, &levels[0].dirs))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every contribution a splat makes, in order.
+    #[derive(Default)]
+    struct Record {
+        /// (own, texel, weight) of each IDW contribution.
+        adds: Vec<(bool, usize, f64)>,
+        /// (column, row) of each.
+        at: Vec<(usize, usize)>,
+        /// Texels given an exact hit.
+        exact: Vec<u32>,
+    }
+
+    impl Sink for Record {
+        fn add(&mut self, own: bool, j: usize, i: usize, k: usize, c: DVec4) {
+            self.adds.push((own, k, c.w));
+            self.at.push((i, j));
+        }
+        fn touch(&mut self, _own: bool, _j: usize, _i0: usize, _i1: usize) {}
+        fn exact(&mut self, k: u32, _r: f32, _v: Vec3) {
+            self.exact.push(k);
+        }
+    }
+
+    #[test]
+    fn small_splat_reaches_the_texels_of_the_general_one() {
+        let mut rng = crate::rng::Rng::new(7);
+        let res = 16;
+        let s = Splat { p: place(Vec3::X, res).expect("on the cube"), r: 0.75, radiance: Vec3::ONE };
+        let (mut texels, mut differ) = (0, 0);
+        for n in 0..20_000 {
+            let radius = [1.0, 1.5, 2.0][n % 3];
+            // On the face and off it (an unfolded neighbour), and on texel
+            // centres and edges exactly.
+            let (px, py) = if n % 5 == 0 {
+                ((rng.uniform() * 20.0).round() as f32 * 0.5 - 2.0, (rng.uniform() * 20.0).round() as f32 * 0.5 - 2.0)
+            } else {
+                ((rng.uniform() * 22.0 - 3.0) as f32, (rng.uniform() * 22.0 - 3.0) as f32)
+            };
+            let mut want = Record::default();
+            splat_face_rows(&mut want, &s, Face::PosX, px, py, res, radius, 1.0, true);
+            let mut got = Record::default();
+            splat_face_small(&mut got, &s, Face::PosX, px, py, res, radius, 1.0, true);
+            assert_eq!(got.exact, want.exact, "exact hits at ({px}, {py}), radius {radius}");
+            let texel = |r: &Record| r.adds.iter().map(|a| a.1).collect::<Vec<_>>();
+            assert_eq!(texel(&got), texel(&want), "texels at ({px}, {py}), radius {radius}");
+            // Within the radius, by a distance computed apart (f64).
+            for &(i, j) in &got.at {
+                let d = (i as f64 + 0.5 - f64::from(px)).abs() + (j as f64 + 0.5 - f64::from(py)).abs();
+                assert!(d <= f64::from(radius) + 1e-5, "texel ({i}, {j}) at {d} from ({px}, {py}), radius {radius}");
+            }
+            for (g, w) in got.adds.iter().zip(&want.adds) {
+                texels += 1;
+                if g.2 != w.2 {
+                    differ += 1;
+                    assert!((g.2 - w.2).abs() <= 2.0 * f64::from(f32::EPSILON) * w.2, "weight {} against {} at ({px}, {py})", g.2, w.2);
+                }
+            }
+        }
+        assert!(texels > 50_000, "{texels} texels");
+        eprintln!("{differ} of {texels} weights differ in the last bits");
     }
 }

@@ -226,10 +226,14 @@ pub(crate) fn for_window(px: f32, py: f32, radius: f32, res: usize, mut f: impl 
     // Exact bounds, so the inner loop needs no test: texel i of a row at
     // vertical distance dy is inside when |i + 0.5 - px| <= radius - dy, that
     // is ceil(px - 0.5 - rest) <= i <= floor(px - 0.5 + rest). floor() by
-    // truncation after an offset that keeps the argument positive (inputs
-    // lie within a face plus 64 texels): no libm call.
-    const OFF: f32 = 4096.0;
-    let fl = |x: f32| (x + OFF) as i64 - OFF as i64;
+    // truncation, one less where that rounded up (inputs lie within a face
+    // plus 64 texels): exact, and no libm call. (It truncated `x + 4096`,
+    // which rounds `x` to 2^-11 first, so texels up to 0.0005 texel beyond
+    // the radius were reached.)
+    let fl = |x: f32| {
+        let t = x as i64;
+        t - i64::from(t as f32 > x)
+    };
     let ce = |x: f32| -fl(-x);
     let r = res as i64;
     let j0 = ce(py - 0.5 - radius).max(0);
