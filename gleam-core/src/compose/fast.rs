@@ -827,11 +827,11 @@ fn window_pass((a, b): (usize, usize), input: &SplatInput<'_>, scratch: &mut Par
         let mut flushed = from.saturating_sub(reach); // rows above were never written
         loop {
             // The next sample, if any, and its row.
-            let sample =
-                (next < order.len() && (order[next] >> 32) < key_hi).then(|| (order[next], ((order[next] >> 32) as usize / res) % res));
+            // The next sample's row, if any.
+            let home = (next < order.len() && (order[next] >> 32) < key_hi).then(|| ((order[next] >> 32) as usize / res) % res);
             // Rows more than `reach` above that sample's are final (all of
             // the part's after the last sample).
-            let until = sample.map_or(hi, |(_, home)| home.saturating_sub(reach).min(hi));
+            let until = home.map_or(hi, |home| home.saturating_sub(reach).min(hi));
             while flushed < until {
                 let slot = flushed & mask;
                 if flushed < lo {
@@ -842,8 +842,9 @@ fn window_pass((a, b): (usize, usize), input: &SplatInput<'_>, scratch: &mut Par
                 }
                 flushed += 1;
             }
-            let Some((o, _)) = sample else { break };
-            let _ = o;
+            if home.is_none() {
+                break;
+            }
             // The sample's own face only: its contributions across edges
             // are in the spill already.
             let mut sink = WindowSink { rows, used, mask, res, spill: &mut Vec::new(), exact: exact_own };
