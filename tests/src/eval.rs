@@ -136,3 +136,64 @@ pub fn evaluate(
     }
     Ok(rows)
 }
+
+/// One bin of [`log_error_by_cell`]: the comparison cells that hold a given
+/// range of ball pixels' reflected centres.
+#[derive(Debug, Clone, Serialize)]
+pub struct CellBin {
+    /// The bin: pixel centres per cell, `lo..=hi`.
+    pub pixels: (u32, u32),
+    /// Solid-angle fraction of the sphere its cells cover.
+    pub area: f64,
+    /// Its cells' part of the plain unwrap's squared log RMSE (the parts of
+    /// all bins sum to the square of [`ErrorMetrics::log_rmse`]).
+    pub plain: f64,
+    /// The same for the fast composer's estimate.
+    pub fast: f64,
+}
+
+/// Where the log error of the plain unwrap and of the fast composer's
+/// estimate comes from: the comparison cells binned by how many ball pixels'
+/// reflected centres fall in them (the plain unwrap's data per cell), each
+/// bin with its part of the squared log RMSE, by the formula of
+/// [`gleam_core::metrics`] (`eps = 1e-3` of the true mean luminance). The
+/// estimate is reduced by nearest texel and area average, as
+/// [`GroundTruth::evaluate_cubemap`] does.
+pub fn log_error_by_cell(truth: &GroundTruth, views: &[LoadedView], policy: &Policy) -> anyhow::Result<Vec<CellBin>> {
+    let (w, h) = (truth.reduced.width, truth.reduced.height);
+    let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
+    let plain = plain_unwrap(&pairs, w);
+    let mut count = vec![0u32; w * h];
+    for v in views {
+        let meta = &v.meta;
+        for j in 0..v.image.height {
+            for i in 0..v.image.width {
+                let d = meta.ray_world(i as f64 + 0.5, j as f64 + 0.5);
+                let Some(hit) = gleam_core::geom::intersect_sphere(meta.translation, d, meta.probe_center, meta.probe_radius) else {
+                    continue;
+                };
+                let (u, t) = gleam_core::geom::dir_to_equirect(gleam_core::geom::reflect64(d, hit.normal).normalize().as_vec3());
+                count[((t * h as f32) as usize).min(h - 1) * w + ((u * w as f32) as usize).min(w - 1)] += 1;
+            }
+        }
+    }
+    let (est, _, _, _) = gleam_peer::unwrap::estimate_views(views, policy, ComposerKind::Fast)?;
+    let cube = &est.composition.cubemap;
+    let fast = EquirectMap::from_fn(truth.map.width, truth.map.height, |d| cube.sample_nearest(d))
+        .area_average(w, h)
+        .ok_or_else(|| anyhow::anyhow!("the true map cannot be reduced to {w}x{h}"))?;
+    let four_pi = 4.0 * std::f64::consts::PI;
+    let omega = |c: usize| gleam_core::geom::equirect_row_solid_angle(c / w, w, h);
+    let mean_y = (0..w * h).map(|c| omega(c) * f64::from(luminance(truth.reduced.pixels[c]))).sum::<f64>() / four_pi;
+    let log = |v: gleam_core::glam::Vec3| (f64::from(luminance(v)).max(0.0) + 1e-3 * mean_y).ln();
+    let ranges = [(0, 0), (1, 1), (2, 3), (4, 9), (10, u32::MAX)];
+    let mut bins: Vec<CellBin> = ranges.iter().map(|&pixels| CellBin { pixels, area: 0.0, plain: 0.0, fast: 0.0 }).collect();
+    for (c, n) in count.iter().enumerate() {
+        let Some(b) = bins.iter_mut().find(|b| (b.pixels.0..=b.pixels.1).contains(n)) else { continue };
+        let (o, t) = (omega(c) / four_pi, log(truth.reduced.pixels[c]));
+        b.area += o;
+        b.plain += o * (log(plain.pixels[c]) - t).powi(2);
+        b.fast += o * (log(fast.pixels[c]) - t).powi(2);
+    }
+    Ok(bins)
+}

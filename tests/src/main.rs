@@ -210,6 +210,15 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Where the log error of unwrap and of the plain unwrap comes from: comparison cells binned by how many ball
+    /// pixels fall in them, HDR views.
+    LogErrorByCell {
+        #[command(flatten)]
+        sweep: Sweep,
+        /// Samples per view (default: every ball pixel, the plain unwrap's data).
+        #[arg(long, default_value_t = 1_000_000)]
+        samples: usize,
+    },
     /// Compare reliability models and sample orders by measured error (with and without pose error).
     CompareModels {
         #[command(flatten)]
@@ -564,6 +573,30 @@ fn main() -> Result<()> {
             print!("{}", summary(&rows, &views));
             if let Some(path) = json {
                 std::fs::write(&path, serde_json::to_string_pretty(&rows)?).with_context(|| format!("writing {}", path.display()))?;
+            }
+        }
+        Command::LogErrorByCell { sweep: Sweep { maps_dir, maps, views }, samples } => {
+            let mut p = Policy::preset("SV")?;
+            p.samples_per_list = samples;
+            p.validate()?;
+            println!("| map | views | ball pixels a cell | area | plain: part of log RMSE² | fast: part of log RMSE² |");
+            println!("|---|---|---|---|---|---|");
+            for name in &maps {
+                let (truth, map) = load(&maps_dir, name)?;
+                for &n in &views {
+                    let v = render_views(&map, n, CaptureKind::Hdr, None, 1);
+                    let bins = gleam_sim::eval::log_error_by_cell(&truth, &v, &p)?;
+                    for b in &bins {
+                        let range = match b.pixels {
+                            (lo, hi) if lo == hi => format!("{lo}"),
+                            (lo, u32::MAX) => format!("{lo}+"),
+                            (lo, hi) => format!("{lo}-{hi}"),
+                        };
+                        println!("| {name} | {n} | {range} | {:.3} | {:.4} | {:.4} |", b.area, b.plain, b.fast);
+                    }
+                    let (sp, sf): (f64, f64) = bins.iter().fold((0.0, 0.0), |a, b| (a.0 + b.plain, a.1 + b.fast));
+                    println!("| {name} | {n} | all (log RMSE) | 1.000 | {:.4} | {:.4} |", sp.sqrt(), sf.sqrt());
+                }
             }
         }
         Command::CompareModels { sweep: Sweep { maps_dir, maps, views } } => {
