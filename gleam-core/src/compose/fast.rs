@@ -1941,6 +1941,22 @@ mod tests {
     }
 
     #[test]
+    fn radix_sort_orders_as_sort_unstable() {
+        let mut rng = crate::rng::Rng::new(5);
+        for &(res, n) in &[(1usize, 10usize), (16, 1000), (128, 4000), (2048, 3000)] {
+            let texels = 6 * res * res;
+            let mut order: Vec<u64> = (0..n as u64).map(|i| ((rng.next_u64() % texels as u64) << 32) | i).collect();
+            // Many equal texels too (the order within them is the index's).
+            order.extend((n as u64..2 * n as u64).map(|i| ((i % texels.min(7) as u64) << 32) | i));
+            let mut want = order.clone();
+            want.sort_unstable();
+            let mut tmp = Vec::new();
+            radix_sort_by_texel(&mut order, &mut tmp, texels);
+            assert_eq!(order, want, "faces of {res}");
+        }
+    }
+
+    #[test]
     fn small_splat_reaches_the_texels_of_the_general_one() {
         let mut rng = crate::rng::Rng::new(7);
         let res = 16;
