@@ -72,9 +72,19 @@ struct Sweep {
     /// Map names (file stems) to use.
     #[arg(long, value_delimiter = ',', default_value = "apartment,bridge,hall,lab,park,warehouse")]
     maps: Vec<String>,
-    /// Numbers of views.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    /// Numbers of views (each 1 to 64).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8", value_parser = parse_views)]
     views: Vec<usize>,
+}
+
+/// A number of views for [`Sweep::views`]: 1 to 64.
+fn parse_views(s: &str) -> std::result::Result<usize, String> {
+    let n: usize = s.parse().map_err(|e| format!("`{s}` is not a number of views: {e}"))?;
+    if (1..=64).contains(&n) {
+        Ok(n)
+    } else {
+        Err(format!("{n} views is out of range (1 to 64)"))
+    }
 }
 
 /// The fast composer's fill (`--fill`).
@@ -579,13 +589,15 @@ fn main() -> Result<()> {
             let mut p = Policy::preset("SV")?;
             p.samples_per_list = samples;
             p.validate()?;
+            // Every map is loaded before anything is printed: a missing one
+            // fails the command without a partial table.
+            let loaded: Vec<_> = maps.iter().map(|name| load(&maps_dir, name).map(|m| (name, m))).collect::<Result<_>>()?;
             println!("| map | views | ball pixels a cell | area | plain: part of log RMSE² | fast: part of log RMSE² |");
             println!("|---|---|---|---|---|---|");
-            for name in &maps {
-                let (truth, map) = load(&maps_dir, name)?;
+            for (name, (truth, map)) in &loaded {
                 for &n in &views {
-                    let v = render_views(&map, n, CaptureKind::Hdr, None, 1);
-                    let bins = gleam_sim::eval::log_error_by_cell(&truth, &v, &p)?;
+                    let v = render_views(map, n, CaptureKind::Hdr, None, 1);
+                    let bins = gleam_sim::eval::log_error_by_cell(truth, &v, &p)?;
                     for b in &bins {
                         let range = match b.pixels {
                             (lo, hi) if lo == hi => format!("{lo}"),
