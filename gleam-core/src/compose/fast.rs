@@ -438,23 +438,56 @@ fn splat_sample<S: Sink>(sink: &mut S, s: &Splat, res: usize, params: &ComposePa
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn splat_face<S: Sink>(sink: &mut S, s: &Splat, face: Face, px: f32, py: f32, res: usize, radius: f32, sign: f64, own: bool) {
+    let at = SplatAt::new(s, face, px, py, res, sign);
     if radius <= SMALL_RADIUS {
-        splat_face_small(sink, s, face, px, py, res, radius, sign, own);
+        splat_face_small(sink, s, &at, res, radius, sign, own);
     } else {
-        splat_face_rows(sink, s, face, px, py, res, radius, sign, own);
+        splat_face_rows(sink, s, &at, res, radius, sign, own);
+    }
+}
+
+/// Where one splat of a sample lands, as both walks of its texels read it.
+#[derive(Clone, Copy)]
+struct SplatAt {
+    /// The face's first texel.
+    base: usize,
+    /// `(radiance, 1) * sign`: what one unit of weight adds to a texel's sums.
+    u: DVec4,
+    /// The texel column and row holding the sample (may lie off the face).
+    ix: i32,
+    /// See `ix`.
+    iy: i32,
+    /// The sample's offset within that texel, `[0, 1)` in each axis.
+    fx: f32,
+    /// See `fx`.
+    fy: f32,
+    /// The face resolution, signed.
+    res_i: i32,
+}
+
+impl SplatAt {
+    /// Sample `s` at `(px, py)` on `face` (faces of `res`), added with `sign`.
+    #[inline(always)]
+    fn new(s: &Splat, face: Face, px: f32, py: f32, res: usize, sign: f64) -> SplatAt {
+        let (ix, iy) = (floor_small(px), floor_small(py));
+        SplatAt {
+            base: face as usize * res * res,
+            u: s.radiance.as_dvec3().extend(1.0) * sign,
+            ix,
+            iy,
+            fx: px - ix as f32,
+            fy: py - iy as f32,
+            res_i: res as i32,
+        }
     }
 }
 
 /// [`splat_face`] for any radius, walked as row slices.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn splat_face_rows<S: Sink>(sink: &mut S, s: &Splat, face: Face, px: f32, py: f32, res: usize, radius: f32, sign: f64, own: bool) {
-    let base = face as usize * res * res;
-    let u = s.radiance.as_dvec3().extend(1.0) * sign;
+fn splat_face_rows<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, radius: f32, sign: f64, own: bool) {
+    let SplatAt { base, u, ix, iy, fx, fy, res_i } = *at;
     let r = s.r;
-    let (ix, iy) = (floor_small(px), floor_small(py));
-    let (fx, fy) = (px - ix as f32, py - iy as f32);
-    let res_i = res as i32;
     // Offsets dj with |dj + 0.5 - fy| <= radius.
     for dj in -floor_small(-(fy - 0.5 - radius))..=floor_small(fy - 0.5 + radius) {
         let j = iy + dj;
@@ -503,13 +536,9 @@ const SMALL_RADIUS: f32 = 2.0;
 /// weight may differ from it in the last bit.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, face: Face, px: f32, py: f32, res: usize, radius: f32, sign: f64, own: bool) {
-    let base = face as usize * res * res;
-    let u = s.radiance.as_dvec3().extend(1.0) * sign;
+fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, radius: f32, sign: f64, own: bool) {
+    let SplatAt { base, u, ix, iy, fx, fy, res_i } = *at;
     let r = s.r;
-    let (ix, iy) = (floor_small(px), floor_small(py));
-    let (fx, fy) = (px - ix as f32, py - iy as f32);
-    let res_i = res as i32;
     // Columns ix - 2 ..= ix + 1 in `dx4`, ix + 2 in `dx5`.
     let dx4 = (Vec4::new(-1.5, -0.5, 0.5, 1.5) - Vec4::splat(fx)).abs();
     let dx5 = (2.5 - fx).abs();
@@ -1972,9 +2001,10 @@ mod tests {
                 ((rng.uniform() * 22.0 - 3.0) as f32, (rng.uniform() * 22.0 - 3.0) as f32)
             };
             let mut want = Record::default();
-            splat_face_rows(&mut want, &s, Face::PosX, px, py, res, radius, 1.0, true);
+            let at = SplatAt::new(&s, Face::PosX, px, py, res, 1.0);
+            splat_face_rows(&mut want, &s, &at, res, radius, 1.0, true);
             let mut got = Record::default();
-            splat_face_small(&mut got, &s, Face::PosX, px, py, res, radius, 1.0, true);
+            splat_face_small(&mut got, &s, &at, res, radius, 1.0, true);
             assert_eq!(got.exact, want.exact, "exact hits at ({px}, {py}), radius {radius}");
             let texel = |r: &Record| r.adds.iter().map(|a| a.1).collect::<Vec<_>>();
             assert_eq!(texel(&got), texel(&want), "texels at ({px}, {py}), radius {radius}");
