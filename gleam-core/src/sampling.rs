@@ -83,6 +83,15 @@ pub enum SampleOrder {
 }
 
 impl SampleOrder {
+    /// Every order.
+    pub const ALL: [SampleOrder; 3] = [SampleOrder::CentreFirst, SampleOrder::Stratified, SampleOrder::Pooled];
+
+    /// The order named `name` ([`SampleOrder::name`]), if any.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<SampleOrder> {
+        SampleOrder::ALL.into_iter().find(|o| o.name() == name)
+    }
+
     /// The order's name, as in JSON and on the command line.
     #[must_use]
     pub fn name(self) -> &'static str {

@@ -96,15 +96,12 @@ enum FillArg {
     Local,
 }
 
-/// Sample order under the budget (`--order`).
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum OrderArg {
-    /// Spiral out from the ball's centre (the paper's).
-    CentreFirst,
-    /// Stratified over the ball's image.
-    Stratified,
-    /// The stratified subset with every other pixel pooled into it.
-    Pooled,
+/// A sample order by its name (`--order`).
+fn parse_order(s: &str) -> std::result::Result<SampleOrder, String> {
+    SampleOrder::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = SampleOrder::ALL.iter().map(|o| o.name()).collect();
+        format!("no sample order `{s}`; the orders are {}", names.join(", "))
+    })
 }
 
 #[derive(Subcommand, Debug)]
@@ -213,9 +210,9 @@ enum Command {
         /// The fast composer's fill: pyramid (the default) or local.
         #[arg(long, value_enum)]
         fill: Option<FillArg>,
-        /// Sample order under the budget (overrides the preset's).
-        #[arg(long, value_enum)]
-        order: Option<OrderArg>,
+        /// Sample order under the budget: centre-first, stratified or pooled (overrides the preset's).
+        #[arg(long, value_parser = parse_order)]
+        order: Option<SampleOrder>,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -540,11 +537,7 @@ fn main() -> Result<()> {
                 };
             }
             if let Some(v) = order {
-                p.order = match v {
-                    OrderArg::CentreFirst => SampleOrder::CentreFirst,
-                    OrderArg::Stratified => SampleOrder::Stratified,
-                    OrderArg::Pooled => SampleOrder::Pooled,
-                };
+                p.order = v;
             }
             p.validate()?;
             let mut rows = Vec::new();
