@@ -1310,8 +1310,16 @@ fn dot4x4(d: Vec4, s: [Vec4; 4]) -> Vec4 {
 /// than a chain of [`consider`]s.
 #[inline(always)]
 fn nearest_of_4(d: Vec4, c: [usize; 4], coarse: &Level) -> (f32, Vec4, Vec4) {
-    let seed = c.map(|k| coarse.seed[k]);
-    let value = c.map(|k| coarse.value[k]);
+    nearest_of(d, c.map(|k| coarse.seed[k]), c.map(|k| coarse.value[k]))
+}
+
+/// Of the four seeds `seed` (values `value`), the one nearest to `d`
+/// (ties: the first), as four [`consider`]s in turn from no seed would
+/// choose: four independent dot products and a tree of selects. With no
+/// seed among them it returns no seed (`seed[0]`) and `value[0]`, a value
+/// nothing reads.
+#[inline(always)]
+fn nearest_of(d: Vec4, seed: [Vec4; 4], value: [Vec4; 4]) -> (f32, Vec4, Vec4) {
     let score = dot4x4(d, seed).to_array();
     let pick = |a: (f32, Vec4, Vec4), b: (f32, Vec4, Vec4)| {
         let m = Vec4::splat(b.0).cmpgt(Vec4::splat(a.0));
@@ -1342,14 +1350,7 @@ fn pull_rows(fine_seed: &[Vec4], fine_value: &[Vec4], fg0: usize, fr: usize, out
                 // choices as four `consider`s in turn.
                 let (r0, r1) = ((f * fr + rows[0] - fg0) * fr + 2 * i, (f * fr + rows[1] - fg0) * fr + 2 * i);
                 let ks = [r0, r0 + 1, r1, r1 + 1];
-                let s4 = ks.map(|k| fine_seed[k]);
-                let score = dot4x4(d, s4).to_array();
-                for n in 0..4 {
-                    let m = Vec4::splat(score[n]).cmpgt(Vec4::splat(best));
-                    best = best.max(score[n]);
-                    seed = Vec4::select(m, s4[n], seed);
-                    value = Vec4::select(m, fine_value[ks[n]], value);
-                }
+                let (_, seed, value) = nearest_of(d, ks.map(|k| fine_seed[k]), ks.map(|k| fine_value[k]));
                 out.seed[c - out.g0 * cr] = seed;
                 out.value[c - out.g0 * cr] = value;
                 continue;
@@ -1390,14 +1391,18 @@ fn push_rows(fine: &mut RowsMut<'_>, coarse: &Level) {
     for g in fine.g0..fine.g1 {
         let (f, j) = (g / fr, g % fr);
         let row = (g - fine.g0) * fr;
-        for i in 0..fr {
-            let k = row + i;
-            if fine.seed[k].w == 0.0 {
-                continue;
+        // The texels without a seed, 64 at a time, by bits (which they are
+        // is unpredictable: no branch per texel).
+        for i0 in (0..fr).step_by(64) {
+            let mut m =
+                fine.seed[row + i0..row + (i0 + 64).min(fr)].iter().enumerate().fold(0u64, |m, (n, s)| m | (u64::from(s.w != 0.0) << n));
+            while m != 0 {
+                let i = i0 + m.trailing_zeros() as usize;
+                m &= m - 1;
+                let (seed, value) = seed_from_coarse(fine.dirs[g * fr + i], (f, i, j), fr, fine.seams, coarse);
+                fine.seed[row + i] = seed;
+                fine.value[row + i] = value;
             }
-            let (seed, value) = seed_from_coarse(fine.dirs[g * fr + i], (f, i, j), fr, fine.seams, coarse);
-            fine.seed[k] = seed;
-            fine.value[k] = value;
         }
     }
 }
