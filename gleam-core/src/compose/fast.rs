@@ -1036,7 +1036,7 @@ impl<'a> Emitter<'a> {
             let at = (f * cr + j / 2) * cr + i / 2 - l1.g0 * cr;
             let (score, best) = (self.parent_score[k], &mut self.l1_best[at]);
             let m = Vec4::splat(score).cmpgt(Vec4::splat(*best));
-            *best = best.max(score);
+            *best = larger(*best, score);
             l1.seed[at] = Vec4::select(m, self.dirs[k].extend(0.0), l1.seed[at]);
             l1.value[at] = Vec4::select(m, v.extend(0.0), l1.value[at]);
         }
@@ -1278,9 +1278,21 @@ fn radix_sort_by_texel(order: &mut Vec<u64>, tmp: &mut Vec<u64>, texels: usize) 
 fn consider(d: Vec4, best: &mut f32, seed: &mut Vec4, value: &mut Vec4, s: Vec4, v: Vec4) {
     let score = dot4(d, s);
     let m = Vec4::splat(score).cmpgt(Vec4::splat(*best));
-    *best = best.max(score);
+    *best = larger(*best, score);
     *seed = Vec4::select(m, s, *seed);
     *value = Vec4::select(m, v, *value);
+}
+
+/// The larger of two scores: `b` when `b > a`, else `a` (one `maxss`;
+/// `f32::max` also orders NaN, which no score is, in five more
+/// instructions).
+#[inline(always)]
+fn larger(a: f32, b: f32) -> f32 {
+    if b > a {
+        b
+    } else {
+        a
+    }
 }
 
 /// `d · s`, summed in the order of `Vec3::dot` (then `w`), not as a SIMD
@@ -1323,13 +1335,13 @@ fn nearest_of(d: Vec4, seed: [Vec4; 4], value: [Vec4; 4]) -> (f32, Vec4, Vec4) {
     let score = dot4x4(d, seed).to_array();
     let pick = |a: (f32, Vec4, Vec4), b: (f32, Vec4, Vec4)| {
         let m = Vec4::splat(b.0).cmpgt(Vec4::splat(a.0));
-        (a.0.max(b.0), Vec4::select(m, b.1, a.1), Vec4::select(m, b.2, a.2))
+        (larger(a.0, b.0), Vec4::select(m, b.1, a.1), Vec4::select(m, b.2, a.2))
     };
     let lo = pick((score[0], seed[0], value[0]), (score[1], seed[1], value[1]));
     let hi = pick((score[2], seed[2], value[2]), (score[3], seed[3], value[3]));
     let best = pick(lo, hi);
     // An all-empty neighbourhood stays empty.
-    (best.0.max(NO_SEED_SCORE), best.1, best.2)
+    (larger(best.0, NO_SEED_SCORE), best.1, best.2)
 }
 
 /// Each coarse texel of the rows `out` holds takes, of its children's seeds,
