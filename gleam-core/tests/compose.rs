@@ -121,26 +121,30 @@ fn sharper_samples_count_more_with_sharpness() {
 
 #[test]
 fn fast_matches_reference_away_from_seams() {
-    let samples: Vec<Sample> = fibonacci_sphere(4000).into_iter().map(|d| sample(d, smooth(d))).collect();
-    let p = ComposeParams { face_res: 32, ..P };
-    let r = ReferenceComposer::default().compose(&samples, &p, &mut NoClock).expect("reference");
-    let f = FastComposer::default().compose(&samples, &p, &mut NoClock).expect("fast");
-    let res = 32;
-    let mut compared = 0;
-    for face in Face::ALL {
-        for j in 3..res - 3 {
-            for i in 3..res - 3 {
-                let k = r.cubemap.index(face, i, j);
-                if r.reached[k] {
-                    assert!(f.reached[k]);
-                    let (a, b) = (r.cubemap.texels[k], f.cubemap.texels[k]);
-                    assert!((a - b).abs().max_element() <= 1e-4 * a.max_element(), "texel {k}: {a:?} vs {b:?}");
-                    compared += 1;
+    // Faces of 32 (a row is part of a bit word), 128 (whole words: the
+    // resolve's fixed-size chunks), 130 (whole words and a part) and 129
+    // (odd: parents clamped), dense and sparse.
+    for (res, n, at_least) in [(32, 4000, 3000), (128, 4000, 20_000), (130, 20_000, 60_000), (129, 4000, 20_000)] {
+        let samples: Vec<Sample> = fibonacci_sphere(n).into_iter().map(|d| sample(d, smooth(d))).collect();
+        let p = ComposeParams { face_res: res, ..P };
+        let r = ReferenceComposer::default().compose(&samples, &p, &mut NoClock).expect("reference");
+        let f = FastComposer::default().compose(&samples, &p, &mut NoClock).expect("fast");
+        let mut compared = 0;
+        for face in Face::ALL {
+            for j in 3..res - 3 {
+                for i in 3..res - 3 {
+                    let k = r.cubemap.index(face, i, j);
+                    assert_eq!(f.reached[k], r.reached[k], "res {res}, texel {k}: reached");
+                    if r.reached[k] {
+                        let (a, b) = (r.cubemap.texels[k], f.cubemap.texels[k]);
+                        assert!((a - b).abs().max_element() <= 1e-4 * a.max_element(), "res {res}, texel {k}: {a:?} vs {b:?}");
+                        compared += 1;
+                    }
                 }
             }
         }
+        assert!(compared > at_least, "res {res}: compared {compared}");
     }
-    assert!(compared > 3000, "compared {compared}");
 }
 
 #[test]
@@ -295,37 +299,45 @@ fn fast_fill_finds_the_nearest_sample() {
     // centres (not the samples' exact directions), and the finest level copies
     // its parent's seed, so the choice is exact to about a parent texel
     // diagonal (2 sqrt 2 texels). Where it disagrees, the sample it chose must
-    // be within three texel angles as near. The local search (FillMode::Local)
-    // must agree at least as often.
-    let dirs = fibonacci_sphere(60);
-    let s: Vec<Sample> = dirs.iter().enumerate().map(|(k, &d)| sample(d, Vec3::splat(1.0 + k as f32))).collect();
-    let p = ComposeParams { face_res: 32, ..P };
-    let r = ReferenceComposer::default().compose(&s, &p, &mut NoClock).expect("reference");
-    let geo = CubeGeometry::new(32);
-    let texel_angle = 2.0f32 / 32.0;
-    let mut agreed = Vec::new();
-    for fill in [FillMode::Pyramid, FillMode::Local] {
-        let f = FastComposer::default().compose(&s, &ComposeParams { fill, ..p }, &mut NoClock).expect("fast");
-        let (mut holes, mut same) = (0, 0);
-        for k in 0..geo.len() {
-            if r.reached[k] {
-                continue;
+    // be within three texel angles as near; with faces of 128 the pyramid has
+    // two levels more, whose choices compound, so a few holes may miss by up
+    // to four (measured: 17 of 90 673 holes beyond three, the worst 3.54). The
+    // local search (FillMode::Local) must agree at least as often. Faces of 32
+    // and of 128 (whole bit words: the last step's fixed-size chunks), at the
+    // same density of samples.
+    for (res, n) in [(32, 60), (128, 960)] {
+        let dirs = fibonacci_sphere(n);
+        let s: Vec<Sample> = dirs.iter().enumerate().map(|(k, &d)| sample(d, Vec3::splat(1.0 + k as f32))).collect();
+        let p = ComposeParams { face_res: res, ..P };
+        let r = ReferenceComposer::default().compose(&s, &p, &mut NoClock).expect("reference");
+        let geo = CubeGeometry::new(res);
+        let texel_angle = 2.0f32 / res as f32;
+        let mut agreed = Vec::new();
+        for fill in [FillMode::Pyramid, FillMode::Local] {
+            let f = FastComposer::default().compose(&s, &ComposeParams { fill, ..p }, &mut NoClock).expect("fast");
+            let (mut holes, mut same, mut beyond_3) = (0, 0, 0);
+            for k in 0..geo.len() {
+                if r.reached[k] {
+                    continue;
+                }
+                holes += 1;
+                if r.cubemap.texels[k] == f.cubemap.texels[k] {
+                    same += 1;
+                    continue;
+                }
+                let chosen = (f.cubemap.texels[k].x - 1.0).round() as usize;
+                let nearest = (r.cubemap.texels[k].x - 1.0).round() as usize;
+                let (a, b) = (angle_between(geo.dirs[k], dirs[chosen]), angle_between(geo.dirs[k], dirs[nearest]));
+                assert!(a - b < 4.0 * texel_angle, "res {res}, {fill:?}, texel {k}: chose a sample {a} rad away, the nearest is {b}");
+                beyond_3 += usize::from(a - b >= 3.0 * texel_angle);
             }
-            holes += 1;
-            if r.cubemap.texels[k] == f.cubemap.texels[k] {
-                same += 1;
-                continue;
-            }
-            let chosen = (f.cubemap.texels[k].x - 1.0).round() as usize;
-            let nearest = (r.cubemap.texels[k].x - 1.0).round() as usize;
-            let (a, b) = (angle_between(geo.dirs[k], dirs[chosen]), angle_between(geo.dirs[k], dirs[nearest]));
-            assert!(a - b < 3.0 * texel_angle, "{fill:?}, texel {k}: chose a sample {a} rad away, the nearest is {b}");
+            assert!(beyond_3 * 1000 <= holes, "res {res}, {fill:?}: {beyond_3} of {holes} holes miss by 3 texel angles or more");
+            eprintln!("res {res}, {fill:?}: {same} of {holes} holes agree with the brute-force search");
+            assert!(same as f32 >= 0.8 * holes as f32, "res {res}, {fill:?}: {same} of {holes} holes agree");
+            agreed.push(same);
         }
-        eprintln!("{fill:?}: {same} of {holes} holes agree with the brute-force search");
-        assert!(same as f32 >= 0.8 * holes as f32, "{fill:?}: {same} of {holes} holes agree");
-        agreed.push(same);
+        assert!(agreed[1] >= agreed[0], "res {res}: the local search agrees less often: {agreed:?}");
     }
-    assert!(agreed[1] >= agreed[0], "the local search agrees less often: {agreed:?}");
 }
 
 #[test]

@@ -1042,6 +1042,61 @@ impl<'a> Emitter<'a> {
         }
     }
 
+    /// [`Self::emit_unmarked`] for the texels of word `q` of row `j` of face
+    /// `f` whose bits are set in `m`, each taking `sum w u / sum w` from
+    /// its sums in `row` (the row's window slot, cleared as it is read),
+    /// in the same order and with the same arithmetic. Returns the bits of
+    /// the texels reached (weight above zero), or `None`, touching
+    /// nothing, unless the word is whole, the face even and level 1
+    /// present: then every array is taken as a fixed-size chunk, so no
+    /// index needs a bounds check (a third of the instructions of a
+    /// reached texel's resolve were those checks and their index sums).
+    #[inline(always)]
+    fn emit_word(&mut self, (f, j, q): (usize, usize, usize), mut m: u64, row: &mut [DVec4]) -> Option<u64> {
+        let res = self.res;
+        let l1 = self.l1.as_mut()?;
+        let cr = l1.res;
+        if 2 * cr != res {
+            return None;
+        }
+        let (k0, local0) = ((f * res + j) * res + q * 64, (f * res + j - self.g0) * res + q * 64);
+        let at0 = (f * cr + j / 2 - l1.g0) * cr + q * 32;
+        fn chunk<T, const N: usize>(v: &[T], at: usize) -> Option<&[T; N]> {
+            v.get(at..at + N).and_then(|c| c.try_into().ok())
+        }
+        fn chunk_mut<T, const N: usize>(v: &mut [T], at: usize) -> Option<&mut [T; N]> {
+            v.get_mut(at..at + N).and_then(|c| c.try_into().ok())
+        }
+        let sums: &mut [DVec4; 64] = chunk_mut(row, q * 64)?;
+        let texels: &mut [Vec3; 64] = chunk_mut(self.texels, local0)?;
+        let reached: &mut [bool; 64] = chunk_mut(self.reached, local0)?;
+        let solid_angle: &[f32; 64] = chunk(self.solid_angle, j * res + q * 64)?;
+        let parent_score: &[f32; 64] = chunk(self.parent_score, k0)?;
+        let dirs: &[Vec3; 64] = chunk(self.dirs, k0)?;
+        let best: &mut [f32; 32] = chunk_mut(self.l1_best, at0)?;
+        let seed: &mut [Vec4; 32] = chunk_mut(l1.seed, at0)?;
+        let value: &mut [Vec4; 32] = chunk_mut(l1.value, at0)?;
+        let mut hit = 0u64;
+        while m != 0 {
+            let t = m.trailing_zeros() as usize & 63;
+            m &= m - 1;
+            let a = std::mem::take(&mut sums[t]);
+            if a.w > 0.0 {
+                hit |= 1 << t;
+                let v = (a.truncate() * (1.0 / a.w)).as_vec3();
+                texels[t] = v;
+                reached[t] = true;
+                self.covered += f64::from(solid_angle[t]);
+                let (p, score) = (t >> 1, parent_score[t]);
+                let win = Vec4::splat(score).cmpgt(Vec4::splat(best[p]));
+                best[p] = larger(best[p], score);
+                seed[p] = Vec4::select(win, dirs[t].extend(0.0), seed[p]);
+                value[p] = Vec4::select(win, v.extend(0.0), value[p]);
+            }
+        }
+        Some(hit)
+    }
+
     /// Sets the reached bits `bits` of word `q` of row `j` of face `f`.
     #[inline(always)]
     fn mark(&mut self, f: usize, j: usize, q: usize, bits: u64) {
@@ -1089,6 +1144,10 @@ fn resolve_row(
         // The common case: IDW sums only.
         for (q, b) in used.iter_mut().enumerate() {
             let (mut m, mut hit) = (std::mem::take(b), 0u64);
+            if let Some(hit) = em.emit_word((f, j, q), m, row) {
+                em.mark(f, j, q, hit);
+                continue;
+            }
             while m != 0 {
                 let i = q * 64 + m.trailing_zeros() as usize;
                 m &= m - 1;
@@ -1630,8 +1689,25 @@ fn copy_parents(texels: &mut [Vec3], bits: &[u64], t0: usize, res: usize, l1: &R
         // The texels not reached, by their bits (which they are is
         // unpredictable: no test per texel).
         for (q, &b) in brow.iter().enumerate() {
-            let valid = if (q + 1) * 64 <= res { u64::MAX } else { u64::MAX >> (64 - res % 64) };
-            let mut m = !b & valid;
+            let mut m = !b;
+            // A whole word of texels with their 32 parents (an even face):
+            // fixed-size chunks, so no index needs a bounds check.
+            if let (Some(chunk), Some(parents)) = (
+                row.get_mut(q * 64..q * 64 + 64).and_then(|c| <&mut [Vec3; 64]>::try_from(c).ok()),
+                prow.get(q * 32..q * 32 + 32).and_then(|p| <&[Vec4; 32]>::try_from(p).ok()),
+            ) {
+                if 2 * cr == res {
+                    while m != 0 {
+                        let t = m.trailing_zeros() as usize & 63;
+                        chunk[t] = parents[t >> 1].truncate();
+                        m &= m - 1;
+                    }
+                    continue;
+                }
+            }
+            if (q + 1) * 64 > res {
+                m &= u64::MAX >> (64 - res % 64);
+            }
             while m != 0 {
                 let i = q * 64 + m.trailing_zeros() as usize;
                 row[i] = prow[(i / 2).min(cr - 1)].truncate();
