@@ -1376,17 +1376,10 @@ fn dot4x4(d: Vec4, s: [Vec4; 4]) -> Vec4 {
         + Vec4::splat(d.w) * lane(|v| v.w)
 }
 
-/// Of the seeds of coarse texels `c`, the one nearest to `d` (ties: the
-/// first): four independent dot products and a tree of selects, rather
-/// than a chain of [`consider`]s.
-#[inline(always)]
-fn nearest_of_4(d: Vec4, c: [usize; 4], coarse: &Level) -> (f32, Vec4, Vec4) {
-    nearest_of(d, c.map(|k| coarse.seed[k]), c.map(|k| coarse.value[k]))
-}
-
 /// Of the four seeds `seed` (values `value`), the one nearest to `d`
 /// (ties: the first), as four [`consider`]s in turn from no seed would
-/// choose: four independent dot products and a tree of selects. With no
+/// choose: four independent dot products and a tree of selects, rather
+/// than a chain of [`consider`]s. With no
 /// seed among them it returns no seed (`seed[0]`) and `value[0]`, a value
 /// nothing reads.
 #[inline(always)]
@@ -1462,6 +1455,7 @@ fn push_rows(fine: &mut RowsMut<'_>, coarse: &Level) {
     for g in fine.g0..fine.g1 {
         let (f, j) = (g / fr, g % fr);
         let row = (g - fine.g0) * fr;
+        let rows = CoarseRows::new(coarse, f, j);
         // The texels without a seed, 64 at a time, by bits (which they are
         // is unpredictable: no branch per texel).
         for i0 in (0..fr).step_by(64) {
@@ -1470,7 +1464,7 @@ fn push_rows(fine: &mut RowsMut<'_>, coarse: &Level) {
             while m != 0 {
                 let i = i0 + m.trailing_zeros() as usize;
                 m &= m - 1;
-                let (seed, value) = seed_from_coarse(fine.dirs[g * fr + i], (f, i, j), fr, fine.seams, coarse);
+                let (seed, value) = seed_from_coarse(fine.dirs[g * fr + i], (f, i, j), fr, fine.seams, coarse, rows);
                 fine.seed[row + i] = seed;
                 fine.value[row + i] = value;
             }
@@ -1483,15 +1477,21 @@ fn push_rows(fine: &mut RowsMut<'_>, coarse: &Level) {
 /// parent's three neighbours on its side (clamped to the face) and, on a
 /// face edge, of the coarse texels across the edge (`seams`, the fine
 /// level's [`Level::seams`]). Returns the seed and its value.
+/// `rows` are [`CoarseRows::new`]`(coarse, f, j)`.
 #[inline(always)]
-fn seed_from_coarse(d: Vec4, (f, i, j): (usize, usize, usize), fr: usize, seams: &[u32], coarse: &Level) -> (Vec4, Vec4) {
+fn seed_from_coarse(
+    d: Vec4,
+    (f, i, j): (usize, usize, usize),
+    fr: usize,
+    seams: &[u32],
+    coarse: &Level,
+    rows: CoarseRows<'_>,
+) -> (Vec4, Vec4) {
     let cr = coarse.res;
-    let pj = (j / 2).min(cr - 1);
-    let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
-    let (prow, qrow) = ((f * cr + pj) * cr, (f * cr + qj) * cr);
     let pi = (i / 2).min(cr - 1);
     let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
-    let (mut best, mut seed, mut value) = nearest_of_4(d, [prow + pi, prow + qi, qrow + pi, qrow + qi], coarse);
+    let CoarseRows { seed: [ps, qs], value: [pv, qv] } = rows;
+    let (mut best, mut seed, mut value) = nearest_of(d, [ps[pi], ps[qi], qs[pi], qs[qi]], [pv[pi], pv[qi], qv[pi], qv[qi]]);
     if j == 0 || j == fr - 1 || i == 0 || i == fr - 1 {
         // Seeds cross seams at every level: the coarse texels just across
         // each edge this texel touches.
@@ -1504,6 +1504,33 @@ fn seed_from_coarse(d: Vec4, (f, i, j): (usize, usize, usize), fr: usize, seams:
         }
     }
     (seed, value)
+}
+
+/// The rows of a coarse level that the texels of one fine row (row `j` of
+/// face `f`) take their seeds from ([`seed_from_coarse`]): their parents'
+/// row and the next row on their side (clamped to the face), seeds and
+/// values, each a whole row. Sliced once a row, so that a texel's eight
+/// reads need no bounds check.
+#[derive(Clone, Copy)]
+struct CoarseRows<'a> {
+    /// The seeds of the parents' row and of the other row.
+    seed: [&'a [Vec4]; 2],
+    /// Their values.
+    value: [&'a [Vec4]; 2],
+}
+
+impl<'a> CoarseRows<'a> {
+    #[inline(always)]
+    fn new(coarse: &'a Level, f: usize, j: usize) -> CoarseRows<'a> {
+        let cr = coarse.res;
+        let pj = (j / 2).min(cr - 1);
+        let qj = if j % 2 == 1 { (pj + 1).min(cr - 1) } else { pj.saturating_sub(1) };
+        let (prow, qrow) = ((f * cr + pj) * cr, (f * cr + qj) * cr);
+        CoarseRows {
+            seed: [&coarse.seed[prow..][..cr], &coarse.seed[qrow..][..cr]],
+            value: [&coarse.value[prow..][..cr], &coarse.value[qrow..][..cr]],
+        }
+    }
 }
 
 /// The last step of the fill for one part: its rows of level 1 take their
@@ -2026,9 +2053,10 @@ impl NearestGrid {
         let (l0, l1) = (&levels[0], &levels[1]);
         for (row, payload) in self.payload.chunks_exact_mut(res).enumerate() {
             let (f, j) = (row / res, row % res);
+            let rows = CoarseRows::new(l1, f, j);
             for (i, p) in payload.iter_mut().enumerate() {
                 if *p == NO_TEXEL {
-                    *p = seed_from_coarse(l0.dirs[row * res + i], (f, i, j), res, &l0.seams, l1).1.x.to_bits();
+                    *p = seed_from_coarse(l0.dirs[row * res + i], (f, i, j), res, &l0.seams, l1, rows).1.x.to_bits();
                 }
             }
         }
