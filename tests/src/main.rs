@@ -207,6 +207,9 @@ enum Command {
         /// Radius (overrides the default).
         #[arg(long)]
         radius: Option<f32>,
+        /// Cube face resolution, texels (overrides the preset's).
+        #[arg(long)]
+        face_res: Option<usize>,
         /// The fast composer's fill: pyramid (the default) or local.
         #[arg(long, value_enum)]
         fill: Option<FillArg>,
@@ -519,8 +522,21 @@ fn main() -> Result<()> {
             }
         }
         Command::Host { state_dir, queue } => gleam_sim::relaybench::host_main(&state_dir, queue)?,
-        Command::EstimatorError { sweep: Sweep { maps_dir, maps, views }, policy, samples, sharpness, radius, fill, order, json } => {
+        Command::EstimatorError {
+            sweep: Sweep { maps_dir, maps, views },
+            policy,
+            samples,
+            sharpness,
+            radius,
+            face_res,
+            fill,
+            order,
+            json,
+        } => {
             let mut p = Policy::preset(&policy)?;
+            if let Some(v) = face_res {
+                p.face_res = v;
+            }
             if let Some(n) = samples {
                 p.samples_per_list = n;
             }

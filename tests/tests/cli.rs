@@ -48,6 +48,7 @@ fn bad_classroom_arguments_are_refused_by_name() {
         (vec!["classroom", "--composer", "slow"], "--composer `slow`"),
         (vec!["estimator-error", "--views", "0"], "0 views is out of range (1 to 64)"),
         (vec!["log-error-by-cell", "--views", "1,x"], "`x` is not a number of views"),
+        (vec!["estimator-error", "--face-res", "0"], "policy field `face_res` = 0 is out of range (1 to 2048)"),
         (vec!["estimator-error", "--order", "spiral"], "no sample order `spiral`; the orders are centre-first, stratified, pooled"),
     ] {
         let o = sim(&args);
