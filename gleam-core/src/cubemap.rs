@@ -95,6 +95,7 @@ impl Face {
 /// `[-1, 1]`. Ties between faces go to the lower axis (x before y before z).
 /// Returns `None` for the zero vector or non-finite input.
 #[must_use]
+#[inline]
 pub fn try_dir_to_face(d: Vec3) -> Option<(Face, f32, f32)> {
     let a = d.abs();
     if !d.is_finite() {

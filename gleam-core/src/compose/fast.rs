@@ -1405,18 +1405,23 @@ fn pull_rows(fine_seed: &[Vec4], fine_value: &[Vec4], fg0: usize, fr: usize, out
     for g in out.g0..out.g1 {
         let (f, j) = (g / cr, g % cr);
         let rows = [2 * j, (2 * j + 1).min(fr - 1)];
+        // The two fine rows and this coarse row, sliced once a row, so that
+        // a texel's reads and writes need no bounds check.
+        let (r0, r1) = ((f * fr + rows[0] - fg0) * fr, (f * fr + rows[1] - fg0) * fr);
+        let (s0, s1, v0, v1) = (&fine_seed[r0..][..fr], &fine_seed[r1..][..fr], &fine_value[r0..][..fr], &fine_value[r1..][..fr]);
+        let local = (g - out.g0) * cr;
+        let dirs = &out.dirs[g * cr..][..cr];
         for i in 0..cr {
             let c = g * cr + i;
-            let d = out.dirs[c];
+            let d = dirs[i];
             let (mut best, mut seed, mut value) = (NO_SEED_SCORE, NO_SEED, Vec4::ZERO);
             if rows[1] != rows[0] && 2 * i + 1 < fr {
                 // All four children: their scores at once, then the same
                 // choices as four `consider`s in turn.
-                let (r0, r1) = ((f * fr + rows[0] - fg0) * fr + 2 * i, (f * fr + rows[1] - fg0) * fr + 2 * i);
-                let ks = [r0, r0 + 1, r1, r1 + 1];
-                let (_, seed, value) = nearest_of(d, ks.map(|k| fine_seed[k]), ks.map(|k| fine_value[k]));
-                out.seed[c - out.g0 * cr] = seed;
-                out.value[c - out.g0 * cr] = value;
+                let (a, b) = (2 * i, 2 * i + 1);
+                let (_, seed, value) = nearest_of(d, [s0[a], s0[b], s1[a], s1[b]], [v0[a], v0[b], v1[a], v1[b]]);
+                out.seed[local..][..cr][i] = seed;
+                out.value[local..][..cr][i] = value;
                 continue;
             }
             for (n, &fj) in rows.iter().enumerate() {

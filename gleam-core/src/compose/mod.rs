@@ -213,6 +213,7 @@ pub(crate) struct Placed {
     pub cube: Vec3,
 }
 
+#[inline]
 pub(crate) fn place(dir: Vec3, res: usize) -> Option<Placed> {
     let (face, sc, tc) = try_dir_to_face(dir)?;
     let r = res as f32;
