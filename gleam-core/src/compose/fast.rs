@@ -1411,9 +1411,8 @@ fn pull_rows(fine_seed: &[Vec4], fine_value: &[Vec4], fg0: usize, fr: usize, out
         let (s0, s1, v0, v1) = (&fine_seed[r0..][..fr], &fine_seed[r1..][..fr], &fine_value[r0..][..fr], &fine_value[r1..][..fr]);
         let local = (g - out.g0) * cr;
         let dirs = &out.dirs[g * cr..][..cr];
-        for i in 0..cr {
+        for (i, &d) in dirs.iter().enumerate() {
             let c = g * cr + i;
-            let d = dirs[i];
             let (mut best, mut seed, mut value) = (NO_SEED_SCORE, NO_SEED, Vec4::ZERO);
             if rows[1] != rows[0] && 2 * i + 1 < fr {
                 // All four children: their scores at once, then the same
