@@ -9,7 +9,7 @@
 //!   computed in f32, relative error 6e-8), so a texel reached by 10⁵
 //!   samples keeps its weighted mean to ~1e-7 relative. For the presets'
 //!   radius (2 texels or less) a row's five candidate texels are weighed in
-//!   one vector ([`splat_face_small`]).
+//!   one vector (`splat_face_small`).
 //! * **A window of rows.** Composing from scratch, the samples are sorted by
 //!   texel (a radix sort) and copied side by side in that order, so the sums
 //!   of the sample's own face live in a window of a few rows (a few KiB, in
