@@ -302,6 +302,12 @@ trait Sink {
     /// adjacent one are about to be given weight (called once a row
     /// segment, before its [`Sink::add`]s).
     fn touch(&mut self, own: bool, j: usize, i0: usize, i1: usize);
+    /// [`Sink::touch`] for the columns of the bits of `run`, a run of at
+    /// most 64 set bits from bit 0, from column `i0` on.
+    #[inline(always)]
+    fn touch_run(&mut self, own: bool, j: usize, i0: usize, run: u64) {
+        self.touch(own, j, i0, i0 + run.count_ones() as usize - 1);
+    }
     /// An exact hit of texel `k`: weight `r` (signed), radiance `v`.
     fn exact(&mut self, k: u32, r: f32, v: Vec3);
 }
@@ -369,6 +375,18 @@ impl Sink for WindowSink<'_> {
     fn touch(&mut self, own: bool, j: usize, i0: usize, i1: usize) {
         if own {
             set_bits(&mut self.used[(j & self.mask) * words(self.res)..][..words(self.res)], i0, i1);
+        }
+    }
+    #[inline(always)]
+    fn touch_run(&mut self, own: bool, j: usize, i0: usize, run: u64) {
+        if own {
+            // The run shifted into its word, and what crosses into the next
+            // (that word exists: the columns are on the face).
+            let (at, b) = ((j & self.mask) * words(self.res) + i0 / 64, i0 % 64);
+            self.used[at] |= run << b;
+            if b > 0 && run >> (64 - b) != 0 {
+                self.used[at + 1] |= run >> (64 - b);
+            }
         }
     }
     #[inline(always)]
@@ -570,8 +588,8 @@ fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, 
             continue;
         }
         let row = base + j as usize * res;
-        let (first, last) = (m.trailing_zeros() as i32, 31 - m.leading_zeros() as i32);
-        sink.touch(own, j as usize, (ix - 2 + first) as usize, (ix - 2 + last) as usize);
+        let first = m.trailing_zeros();
+        sink.touch_run(own, j as usize, (ix - 2 + first as i32) as usize, u64::from(m >> first));
         let near = (d4.cmplt(Vec4::splat(EXACT_HIT)).bitmask() | (u32::from(d5 < EXACT_HIT) << 4)) & m;
         let w4 = (Vec4::splat(r) / d4).to_array();
         let w = [w4[0], w4[1], w4[2], w4[3], r / d5];
