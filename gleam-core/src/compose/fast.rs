@@ -61,7 +61,8 @@
 //!   `(6 x 8²)²` at the top.
 
 use super::{
-    check, check_params, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, FillMode, Placed, EXACT_HIT,
+    check, check_params, floor_exact, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, FillMode, Placed,
+    EXACT_HIT,
 };
 use crate::clock::{Clock, Lap, StageTimes};
 use crate::cubemap::{CubeGeometry, Face};
@@ -395,17 +396,6 @@ impl Sink for WindowSink<'_> {
     }
 }
 
-/// `floor(x)`, exactly, for finite `|x| < 2^31`, without a libm call:
-/// truncation, one less where that rounded up. (It was `(x + 4096) as i32 -
-/// 4096`, which rounds `x` to 2^-11 first: within 0.0005 below an integer it
-/// gave that integer, so the splat reached texels up to 0.0005 texel beyond
-/// the radius.)
-#[inline]
-fn floor_small(x: f32) -> i32 {
-    let t = x as i32;
-    t - i32::from(t as f32 > x)
-}
-
 /// Which parts of a sample's splat to make.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Parts {
@@ -490,7 +480,7 @@ impl SplatAt {
     /// Sample `s` at `(px, py)` on `face` (faces of `res`), added with `sign`.
     #[inline(always)]
     fn new(s: &Splat, face: Face, px: f32, py: f32, res: usize, sign: f64) -> SplatAt {
-        let (ix, iy) = (floor_small(px), floor_small(py));
+        let (ix, iy) = (floor_exact(px), floor_exact(py));
         SplatAt {
             base: face as usize * res * res,
             u: s.radiance.as_dvec3().extend(1.0) * sign,
@@ -510,7 +500,7 @@ fn splat_face_rows<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, r
     let SplatAt { base, u, ix, iy, fx, fy, res_i } = *at;
     let r = s.r;
     // Offsets dj with |dj + 0.5 - fy| <= radius.
-    for dj in -floor_small(-(fy - 0.5 - radius))..=floor_small(fy - 0.5 + radius) {
+    for dj in -floor_exact(-(fy - 0.5 - radius))..=floor_exact(fy - 0.5 + radius) {
         let j = iy + dj;
         if j < 0 || j >= res_i {
             continue;
@@ -521,8 +511,8 @@ fn splat_face_rows<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, r
             continue;
         }
         // Offsets di with |di + 0.5 - fx| <= rest.
-        let lo = -floor_small(-(fx - 0.5 - rest));
-        let hi = floor_small(fx - 0.5 + rest);
+        let lo = -floor_exact(-(fx - 0.5 - rest));
+        let hi = floor_exact(fx - 0.5 + rest);
         let i0 = (ix + lo).max(0);
         let i1 = (ix + hi).min(res_i - 1);
         if i0 > i1 {
@@ -876,7 +866,6 @@ fn window_pass((a, b): (usize, usize), input: &SplatInput<'_>, scratch: &mut Par
         let mut next = order.partition_point(|&o| (o >> 32) < ((f * res + from) * res) as u64);
         let mut flushed = from.saturating_sub(reach); // rows above were never written
         loop {
-            // The next sample, if any, and its row.
             // The next sample's row, if any.
             let home = (next < order.len() && (order[next] >> 32) < key_hi).then(|| ((order[next] >> 32) as usize / res) % res);
             // Rows more than `reach` above that sample's are final (all of
@@ -918,6 +907,20 @@ fn discard(rows: &mut [DVec4], used: &mut [u64], slot: usize, res: usize) {
 #[inline(always)]
 fn words(res: usize) -> usize {
     res.div_ceil(64)
+}
+
+/// The `N` elements of `v` from `at` on as an array, if there are that many:
+/// indices into it need no bounds check when the compiler can see them
+/// below `N` (a bit position masked to 63, say).
+#[inline(always)]
+fn chunk<T, const N: usize>(v: &[T], at: usize) -> Option<&[T; N]> {
+    v.get(at..at + N).and_then(|c| c.try_into().ok())
+}
+
+/// [`chunk`], mutable.
+#[inline(always)]
+fn chunk_mut<T, const N: usize>(v: &mut [T], at: usize) -> Option<&mut [T; N]> {
+    v.get_mut(at..at + N).and_then(|c| c.try_into().ok())
 }
 
 /// Sets the bits of columns `i0..=i1` (`i0 <= i1`).
@@ -1055,11 +1058,14 @@ impl<'a> Emitter<'a> {
             // choice as `consider` makes.
             let cr = l1.res;
             let at = (f * cr + j / 2) * cr + i / 2 - l1.g0 * cr;
-            let (score, best) = (self.parent_score[k], &mut self.l1_best[at]);
-            let m = Vec4::splat(score).cmpgt(Vec4::splat(*best));
-            *best = larger(*best, score);
-            l1.seed[at] = Vec4::select(m, self.dirs[k].extend(0.0), l1.seed[at]);
-            l1.value[at] = Vec4::select(m, v.extend(0.0), l1.value[at]);
+            take_if_nearer(
+                self.parent_score[k],
+                &mut self.l1_best[at],
+                &mut l1.seed[at],
+                &mut l1.value[at],
+                self.dirs[k].extend(0.0),
+                v.extend(0.0),
+            );
         }
     }
 
@@ -1082,12 +1088,6 @@ impl<'a> Emitter<'a> {
         }
         let (k0, local0) = ((f * res + j) * res + q * 64, (f * res + j - self.g0) * res + q * 64);
         let at0 = (f * cr + j / 2 - l1.g0) * cr + q * 32;
-        fn chunk<T, const N: usize>(v: &[T], at: usize) -> Option<&[T; N]> {
-            v.get(at..at + N).and_then(|c| c.try_into().ok())
-        }
-        fn chunk_mut<T, const N: usize>(v: &mut [T], at: usize) -> Option<&mut [T; N]> {
-            v.get_mut(at..at + N).and_then(|c| c.try_into().ok())
-        }
         let sums: &mut [DVec4; 64] = chunk_mut(row, q * 64)?;
         let texels: &mut [Vec3; 64] = chunk_mut(self.texels, local0)?;
         let reached: &mut [bool; 64] = chunk_mut(self.reached, local0)?;
@@ -1108,11 +1108,8 @@ impl<'a> Emitter<'a> {
                 texels[t] = v;
                 reached[t] = true;
                 self.covered += f64::from(solid_angle[t]);
-                let (p, score) = (t >> 1, parent_score[t]);
-                let win = Vec4::splat(score).cmpgt(Vec4::splat(best[p]));
-                best[p] = larger(best[p], score);
-                seed[p] = Vec4::select(win, dirs[t].extend(0.0), seed[p]);
-                value[p] = Vec4::select(win, v.extend(0.0), value[p]);
+                let p = t >> 1;
+                take_if_nearer(parent_score[t], &mut best[p], &mut seed[p], &mut value[p], dirs[t].extend(0.0), v.extend(0.0));
             }
         }
         Some(hit)
@@ -1356,7 +1353,14 @@ fn radix_sort_by_texel(order: &mut Vec<u64>, tmp: &mut Vec<u64>, texels: usize) 
 /// branches, as which candidate wins is unpredictable. Ties keep the first.
 #[inline(always)]
 fn consider(d: Vec4, best: &mut f32, seed: &mut Vec4, value: &mut Vec4, s: Vec4, v: Vec4) {
-    let score = dot4(d, s);
+    take_if_nearer(dot4(d, s), best, seed, value, s, v);
+}
+
+/// The candidate seed `(s, v)`, whose score is `score`, replaces `(seed,
+/// value)` when it scores above `best` ([`consider`] with the score given:
+/// the level-1 seeding precomputes it).
+#[inline(always)]
+fn take_if_nearer(score: f32, best: &mut f32, seed: &mut Vec4, value: &mut Vec4, s: Vec4, v: Vec4) {
     let m = Vec4::splat(score).cmpgt(Vec4::splat(*best));
     *best = larger(*best, score);
     *seed = Vec4::select(m, s, *seed);
@@ -1430,17 +1434,15 @@ fn pull_rows(fine_seed: &[Vec4], fine_value: &[Vec4], fg0: usize, fr: usize, out
         let (r0, r1) = ((f * fr + rows[0] - fg0) * fr, (f * fr + rows[1] - fg0) * fr);
         let (s0, s1, v0, v1) = (&fine_seed[r0..][..fr], &fine_seed[r1..][..fr], &fine_value[r0..][..fr], &fine_value[r1..][..fr]);
         let local = (g - out.g0) * cr;
-        let dirs = &out.dirs[g * cr..][..cr];
-        for (i, &d) in dirs.iter().enumerate() {
-            let c = g * cr + i;
+        let (oseed, ovalue) = (&mut out.seed[local..][..cr], &mut out.value[local..][..cr]);
+        for (i, &d) in out.dirs[g * cr..][..cr].iter().enumerate() {
             let (mut best, mut seed, mut value) = (NO_SEED_SCORE, NO_SEED, Vec4::ZERO);
             if rows[1] != rows[0] && 2 * i + 1 < fr {
                 // All four children: their scores at once, then the same
                 // choices as four `consider`s in turn.
                 let (a, b) = (2 * i, 2 * i + 1);
                 let (_, seed, value) = nearest_of(d, [s0[a], s0[b], s1[a], s1[b]], [v0[a], v0[b], v1[a], v1[b]]);
-                out.seed[local..][..cr][i] = seed;
-                out.value[local..][..cr][i] = value;
+                (oseed[i], ovalue[i]) = (seed, value);
                 continue;
             }
             for (n, &fj) in rows.iter().enumerate() {
@@ -1452,8 +1454,7 @@ fn pull_rows(fine_seed: &[Vec4], fine_value: &[Vec4], fg0: usize, fr: usize, out
                     consider(d, &mut best, &mut seed, &mut value, fine_seed[frow + fi], fine_value[frow + fi]);
                 }
             }
-            out.seed[c - out.g0 * cr] = seed;
-            out.value[c - out.g0 * cr] = value;
+            (oseed[i], ovalue[i]) = (seed, value);
         }
     }
 }
@@ -1743,14 +1744,11 @@ fn copy_parents(texels: &mut [Vec3], bits: &[u64], t0: usize, res: usize, l1: &R
             let mut m = !b;
             // A whole word of texels with their 32 parents (an even face):
             // fixed-size chunks, so no index needs a bounds check.
-            if let (Some(chunk), Some(parents)) = (
-                row.get_mut(q * 64..q * 64 + 64).and_then(|c| <&mut [Vec3; 64]>::try_from(c).ok()),
-                prow.get(q * 32..q * 32 + 32).and_then(|p| <&[Vec4; 32]>::try_from(p).ok()),
-            ) {
-                if 2 * cr == res {
+            if 2 * cr == res {
+                if let (Some(texels), Some(parents)) = (chunk_mut::<_, 64>(row, q * 64), chunk::<_, 32>(prow, q * 32)) {
                     while m != 0 {
                         let t = m.trailing_zeros() as usize & 63;
-                        chunk[t] = parents[t >> 1].truncate();
+                        texels[t] = parents[t >> 1].truncate();
                         m &= m - 1;
                     }
                     continue;

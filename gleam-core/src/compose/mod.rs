@@ -220,21 +220,26 @@ pub(crate) fn place(dir: Vec3, res: usize) -> Option<Placed> {
     Some(Placed { face, px: (sc + 1.0) * 0.5 * r, py: (tc + 1.0) * 0.5 * r, cube: face.point(sc, tc) })
 }
 
+/// `floor(x)`, exactly, for finite `|x| < 2^31`, without a libm call:
+/// truncation, one less where that rounded up. (Both composers had
+/// `(x + 4096) as int - 4096`, which rounds `x` to 2^-11 first: within
+/// 0.0005 below an integer it gave that integer, so texels up to 0.0005
+/// texel beyond the radius were reached.)
+#[inline]
+pub(crate) fn floor_exact(x: f32) -> i32 {
+    let t = x as i32;
+    t - i32::from(t as f32 > x)
+}
+
 /// Texels of one face within Manhattan distance `radius` of `(px, py)`:
 /// calls `f(i, j, d)` for each.
 #[inline]
 pub(crate) fn for_window(px: f32, py: f32, radius: f32, res: usize, mut f: impl FnMut(usize, usize, f32)) {
     // Exact bounds, so the inner loop needs no test: texel i of a row at
     // vertical distance dy is inside when |i + 0.5 - px| <= radius - dy, that
-    // is ceil(px - 0.5 - rest) <= i <= floor(px - 0.5 + rest). floor() by
-    // truncation, one less where that rounded up (inputs lie within a face
-    // plus 64 texels): exact, and no libm call. (It truncated `x + 4096`,
-    // which rounds `x` to 2^-11 first, so texels up to 0.0005 texel beyond
-    // the radius were reached.)
-    let fl = |x: f32| {
-        let t = x as i64;
-        t - i64::from(t as f32 > x)
-    };
+    // is ceil(px - 0.5 - rest) <= i <= floor(px - 0.5 + rest) (inputs lie
+    // within a face plus 64 texels).
+    let fl = |x: f32| i64::from(floor_exact(x));
     let ce = |x: f32| -fl(-x);
     let r = res as i64;
     let j0 = ce(py - 0.5 - radius).max(0);
