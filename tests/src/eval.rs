@@ -1,6 +1,6 @@
 //! Ground-truth evaluation of the estimator on synthetic views of real maps.
 
-use gleam_core::baseline::plain_unwrap;
+use gleam_core::baseline::{plain_cells, plain_unwrap};
 use gleam_core::capture::{capture, CaptureOptions, PoseError};
 use gleam_core::compose::ComposerKind;
 use gleam_core::geom::luminance;
@@ -162,21 +162,12 @@ pub struct CellBin {
 pub fn log_error_by_cell(truth: &GroundTruth, views: &[LoadedView], policy: &Policy) -> anyhow::Result<Vec<CellBin>> {
     let (w, h) = (truth.reduced.width, truth.reduced.height);
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
-    let plain = plain_unwrap(&pairs, w);
-    let mut count = vec![0u32; w * h];
-    for v in views {
-        let meta = &v.meta;
-        for j in 0..v.image.height {
-            for i in 0..v.image.width {
-                let d = meta.ray_world(i as f64 + 0.5, j as f64 + 0.5);
-                let Some(hit) = gleam_core::geom::intersect_sphere(meta.translation, d, meta.probe_center, meta.probe_radius) else {
-                    continue;
-                };
-                let (u, t) = gleam_core::geom::dir_to_equirect(gleam_core::geom::reflect64(d, hit.normal).normalize().as_vec3());
-                count[((t * h as f32) as usize).min(h - 1) * w + ((u * w as f32) as usize).min(w - 1)] += 1;
-            }
-        }
+    let cells = plain_cells(&pairs, w);
+    if cells.height != h {
+        anyhow::bail!("the comparison grid is {w}x{h}, not {w}x{}", cells.height);
     }
+    let count = cells.count.clone();
+    let plain = cells.into_map();
     let (est, _, _, _) = gleam_peer::unwrap::estimate_views(views, policy, ComposerKind::Fast)?;
     let cube = &est.composition.cubemap;
     let fast = EquirectMap::from_fn(truth.map.width, truth.map.height, |d| cube.sample_nearest(d))
