@@ -4,6 +4,11 @@
 //! each comparison cell (equirectangular `W_c x W_c / 2`) takes the plain mean
 //! of the pixels whose reflected direction falls in it, and each empty cell
 //! the value of the nearest non-empty cell (by direction).
+//!
+//! It bins on the comparison grid itself, which an estimate made without
+//! that grid cannot do. [`plain_unwrap_offset`] measures what that is worth:
+//! the same unwrap on a grid offset by a fraction of a cell, resampled onto
+//! the comparison grid by exact area averaging (docs/results.md).
 
 use crate::geom::{dir_to_equirect, equirect_to_dir, intersect_sphere, reflect64};
 use crate::sampling::probe_bounds;
@@ -32,6 +37,14 @@ pub struct PlainCells {
 /// comparison cell of its reflected direction.
 #[must_use]
 pub fn plain_cells(views: &[(&RgbImage, &ViewMeta)], width: usize) -> PlainCells {
+    plain_cells_offset(views, width, 0.0)
+}
+
+/// As [`plain_cells`], on a grid offset by `offset` cells in `u`: cell `c`
+/// of a row holds the directions with `u W + offset` in `[c, c + 1)`
+/// (modulo `W`), so it spans `u W` in `[c - offset, c + 1 - offset)`.
+/// `offset` must be in `[0, 1)`; 0 is the comparison grid.
+fn plain_cells_offset(views: &[(&RgbImage, &ViewMeta)], width: usize, offset: f32) -> PlainCells {
     let height = (width / 2).max(1);
     let mut sum = vec![DVec3::ZERO; width * height];
     let mut count = vec![0u32; width * height];
@@ -53,7 +66,10 @@ pub fn plain_cells(views: &[(&RgbImage, &ViewMeta)], width: usize) -> PlainCells
                 }
                 let r = reflect64(d, hit.normal).normalize().as_vec3();
                 let (u, v) = dir_to_equirect(r);
-                let ci = ((u * width as f32) as usize).min(width - 1);
+                // u = 1 (the seam) stays in the last cell of the comparison
+                // grid, as it always has; on an offset grid it wraps.
+                let x = (u * width as f32 + offset) as usize;
+                let ci = if offset == 0.0 { x.min(width - 1) } else { x % width };
                 let cj = ((v * height as f32) as usize).min(height - 1);
                 sum[cj * width + ci] += p.as_dvec3();
                 count[cj * width + ci] += 1;
@@ -67,6 +83,46 @@ pub fn plain_cells(views: &[(&RgbImage, &ViewMeta)], width: usize) -> PlainCells
 #[must_use]
 pub fn plain_unwrap(views: &[(&RgbImage, &ViewMeta)], width: usize) -> EquirectMap {
     plain_cells(views, width).into_map()
+}
+
+/// Why [`plain_unwrap_offset`] refused.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum OffsetError {
+    /// The offset is not in `[0, 1)`.
+    #[error("grid offset {0} is not in [0, 1) cells")]
+    Offset(f32),
+    /// The width is below 2 (a row needs two cells to straddle).
+    #[error("comparison width {0} is below 2")]
+    Width(usize),
+}
+
+/// The plain unwrap binned on a grid offset by `offset` cells in `u`
+/// ([`plain_cells_offset`]), then resampled onto the comparison grid of
+/// width `width`: comparison cell `c` spans `[c, c + 1)` in `u W`, which is
+/// the part `1 - f` of offset cell `c` and the part `f` of offset cell
+/// `c + 1` (`f = offset`), and the cells of a row have equal solid angle, so
+/// its area average is exactly
+///
+/// `out[c] = (1 - f) offset[c] + f offset[c + 1]` (indices modulo `W`).
+///
+/// `offset = 0` is [`plain_unwrap`]. It stands for any estimate made without
+/// the comparison grid: its data binned elsewhere, then reduced.
+pub fn plain_unwrap_offset(views: &[(&RgbImage, &ViewMeta)], width: usize, offset: f32) -> Result<EquirectMap, OffsetError> {
+    if !(0.0..1.0).contains(&offset) {
+        return Err(OffsetError::Offset(offset));
+    }
+    if width < 2 {
+        return Err(OffsetError::Width(width));
+    }
+    let binned = plain_cells_offset(views, width, offset).into_map();
+    let mut out = binned.clone();
+    for j in 0..binned.height {
+        let row = &binned.pixels[j * width..(j + 1) * width];
+        for c in 0..width {
+            out.pixels[j * width + c] = row[c] * (1.0 - offset) + row[(c + 1) % width] * offset;
+        }
+    }
+    Ok(out)
 }
 
 impl PlainCells {

@@ -1,6 +1,6 @@
 //! Ground-truth evaluation of the estimator on synthetic views of real maps.
 
-use gleam_core::baseline::{plain_cells, plain_unwrap};
+use gleam_core::baseline::{plain_cells, plain_unwrap, plain_unwrap_offset};
 use gleam_core::capture::{capture, CaptureOptions, PoseError};
 use gleam_core::compose::ComposerKind;
 use gleam_core::geom::luminance;
@@ -135,6 +135,80 @@ pub fn evaluate(
         });
     }
     Ok(rows)
+}
+
+/// The plain unwrap binned on a grid offset by `offset` cells, resampled onto
+/// the comparison grid ([`plain_unwrap_offset`]): method `plain-offset`
+/// (`samples` 0: the caller knows the ball pixels).
+pub fn plain_offset_row(map: &str, truth: &GroundTruth, views: &[LoadedView], capture: CaptureKind, offset: f32) -> anyhow::Result<Row> {
+    let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
+    let est = plain_unwrap_offset(&pairs, truth.reduced.width, offset)?;
+    Ok(Row {
+        map: map.to_string(),
+        views: views.len(),
+        capture,
+        method: "plain-offset".into(),
+        error: truth.evaluate_reduced(&est),
+        coverage: f32::NAN,
+        samples: 0,
+    })
+}
+
+/// What the clipped pixels of 8-bit views hold, against the same views in HDR.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClippedEnergy {
+    /// Ball pixels (every view).
+    pub pixels: usize,
+    /// Of those, the ones clipped in the 8-bit views.
+    pub clipped: usize,
+    /// The clipped pixels' share of the HDR views' energy: `sum over clipped
+    /// of L_hdr Omega / sum over all of L_hdr Omega`, `L` the sum of the
+    /// channels and `Omega` each pixel's footprint.
+    pub clipped_share: f64,
+    /// `sum L_hdr Omega / sum L_8bit Omega` over the clipped pixels: how far
+    /// above its lower bound their light really is.
+    pub clipped_ratio: f64,
+    /// The same ratio over the pixels not clipped (1 up to quantisation).
+    pub unclipped_ratio: f64,
+}
+
+/// [`ClippedEnergy`] of `n` ring views of `env`: rendered twice from the same
+/// poses, HDR and 8-bit auto-exposed ([`render_views`]), every ball pixel
+/// sampled from both, pixel for pixel.
+pub fn clipped_energy(env: &EquirectMap, n: usize) -> anyhow::Result<ClippedEnergy> {
+    let hdr = render_views(env, n, CaptureKind::Hdr, None, 1);
+    let ldr = render_views(env, n, CaptureKind::Ldr, None, 1);
+    let opts = gleam_core::sampling::SamplingOptions {
+        budget: usize::MAX,
+        order: gleam_core::sampling::SampleOrder::Stratified,
+        reliability: Default::default(),
+        source: 0,
+    };
+    let mut e = ClippedEnergy { pixels: 0, clipped: 0, clipped_share: 0.0, clipped_ratio: 0.0, unclipped_ratio: 0.0 };
+    let (mut all_h, mut clip_h, mut clip_l, mut rest_l) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for (h, l) in hdr.iter().zip(&ldr) {
+        let (hs, _) = gleam_core::sampling::sample_view(&h.image, &h.meta, &opts)?;
+        let (ls, _) = gleam_core::sampling::sample_view(&l.image, &l.meta, &opts)?;
+        anyhow::ensure!(hs.len() == ls.len(), "the HDR and 8-bit views gave {} and {} samples", hs.len(), ls.len());
+        for (a, b) in hs.iter().zip(&ls) {
+            let w = f64::from(a.footprint_sr);
+            let (lh, ll) = (w * f64::from(a.radiance.element_sum()), w * f64::from(b.radiance.element_sum()));
+            all_h += lh;
+            e.pixels += 1;
+            if b.clipped {
+                e.clipped += 1;
+                clip_h += lh;
+                clip_l += ll;
+            } else {
+                rest_l += ll;
+            }
+        }
+    }
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    e.clipped_share = ratio(clip_h, all_h);
+    e.clipped_ratio = ratio(clip_h, clip_l);
+    e.unclipped_ratio = ratio(all_h - clip_h, rest_l);
+    Ok(e)
 }
 
 /// One bin of [`log_error_by_cell`]: the comparison cells that hold a given

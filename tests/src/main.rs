@@ -87,6 +87,16 @@ fn parse_views(s: &str) -> std::result::Result<usize, String> {
     }
 }
 
+/// A grid offset for `--plain-offset`: a number of cells in `[0, 1)`.
+fn parse_offset(s: &str) -> std::result::Result<f32, String> {
+    let f: f32 = s.parse().map_err(|e| format!("`{s}` is not a number of cells: {e}"))?;
+    if (0.0..1.0).contains(&f) {
+        Ok(f)
+    } else {
+        Err(format!("grid offset {f} is out of range (0 to 1 cell, 1 excluded)"))
+    }
+}
+
 /// The fast composer's fill (`--fill`).
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 enum FillArg {
@@ -216,6 +226,11 @@ enum Command {
         /// Sample order under the budget: centre-first, stratified or pooled (overrides the preset's).
         #[arg(long, value_parser = parse_order)]
         order: Option<SampleOrder>,
+        /// Also evaluate the plain unwrap binned on a grid offset by this many
+        /// comparison cells in u (0 to 1, exclusive of 1), resampled onto the
+        /// comparison grid: what binning on the comparison grid itself is worth.
+        #[arg(long, value_parser = parse_offset)]
+        plain_offset: Option<f32>,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -228,6 +243,12 @@ enum Command {
         /// Samples per view (default: every ball pixel, the plain unwrap's data).
         #[arg(long, default_value_t = 1_000_000)]
         samples: usize,
+    },
+    /// How much of the light 8-bit views lose to clipping: the clipped pixels' share of the HDR energy, and how far
+    /// above the clip level their light really is.
+    ClippedEnergy {
+        #[command(flatten)]
+        sweep: Sweep,
     },
     /// Compare reliability models and sample orders by measured error (with and without pose error).
     CompareModels {
@@ -271,7 +292,7 @@ fn summary(rows: &[Row], views: &[usize]) -> String {
     );
     for &n in views {
         for kind in [CaptureKind::Hdr, CaptureKind::Ldr] {
-            for method in ["plain", "reference", "fast"] {
+            for method in ["plain", "plain-offset", "reference", "fast"] {
                 let sel: Vec<&Row> = rows.iter().filter(|r| r.views == n && r.capture == kind && r.method == method).collect();
                 if sel.is_empty() {
                     continue;
@@ -531,6 +552,7 @@ fn main() -> Result<()> {
             face_res,
             fill,
             order,
+            plain_offset,
             json,
         } => {
             let mut p = Policy::preset(&policy)?;
@@ -564,14 +586,21 @@ fn main() -> Result<()> {
                         let v = render_views(&map, n, kind, None, 1);
                         let r = evaluate(name, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast])?;
                         eprint!(".");
+                        let pixels = r[0].samples;
                         rows.extend(r);
+                        if let Some(f) = plain_offset {
+                            let mut row = gleam_sim::eval::plain_offset_row(name, &truth, &v, kind, f)?;
+                            row.samples = pixels;
+                            rows.push(row);
+                        }
                     }
                 }
             }
             eprintln!();
             print!("{}", table(&rows));
             let mut worse = 0;
-            for chunk in rows.chunks(3) {
+            // Each configuration's rows: plain, reference, fast (and plain-offset).
+            for chunk in rows.chunks(if plain_offset.is_some() { 4 } else { 3 }) {
                 let (plain, fast) = (&chunk[0], &chunk[2]);
                 if fast.error.log_rmse > plain.error.log_rmse || fast.error.sh_max_rel > plain.error.sh_max_rel {
                     worse += 1;
@@ -587,7 +616,21 @@ fn main() -> Result<()> {
                     );
                 }
             }
-            println!("configurations where fast is worse than the plain unwrap: {worse} of {}", rows.len() / 3);
+            let configs = rows.len() / if plain_offset.is_some() { 4 } else { 3 };
+            println!("configurations where fast is worse than the plain unwrap: {worse} of {configs}");
+            if plain_offset.is_some() {
+                let (mut log, mut sh, mut any) = (0, 0, 0);
+                for chunk in rows.chunks(4) {
+                    let (fast, offset) = (&chunk[2], &chunk[3]);
+                    let (l, s) = (fast.error.log_rmse > offset.error.log_rmse, fast.error.sh_max_rel > offset.error.sh_max_rel);
+                    log += usize::from(l);
+                    sh += usize::from(s);
+                    any += usize::from(l || s);
+                }
+                println!(
+                    "configurations where fast is worse than the plain unwrap on the offset grid: {any} of {configs} (log RMSE {log}, SH {sh})"
+                );
+            }
             println!();
             print!("{}", summary(&rows, &views));
             if let Some(path) = json {
@@ -617,6 +660,20 @@ fn main() -> Result<()> {
                     }
                     let (sp, sf): (f64, f64) = bins.iter().fold((0.0, 0.0), |a, b| (a.0 + b.plain, a.1 + b.fast));
                     println!("| {name} | {n} | all (log RMSE) | 1.000 | {:.4} | {:.4} |", sp.sqrt(), sf.sqrt());
+                }
+            }
+        }
+        Command::ClippedEnergy { sweep: Sweep { maps_dir, maps, views } } => {
+            let loaded: Vec<_> = maps.iter().map(|name| load(&maps_dir, name).map(|m| (name, m))).collect::<Result<_>>()?;
+            println!("| map | views | ball pixels | clipped | clipped share of the HDR energy | HDR / 8-bit energy, clipped | HDR / 8-bit energy, not clipped |");
+            println!("|---|---|---|---|---|---|---|");
+            for (name, (_, map)) in &loaded {
+                for &n in &views {
+                    let e = gleam_sim::eval::clipped_energy(map, n)?;
+                    println!(
+                        "| {name} | {n} | {} | {} | {:.3} | {:.2} | {:.3} |",
+                        e.pixels, e.clipped, e.clipped_share, e.clipped_ratio, e.unclipped_ratio
+                    );
                 }
             }
         }

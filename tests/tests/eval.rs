@@ -31,3 +31,31 @@ fn log_error_by_cell_sums_to_the_log_rmse() {
     // with some.
     assert!(bins[0].area < 0.1, "{:.3} of the sphere in cells without a pixel", bins[0].area);
 }
+
+/// A bright cap over a dim sky: the clipped pixels are the cap's, whose light
+/// is at most the cap's radiance `L` against the clip level `1 / exposure`,
+/// so `1 < ratio <= L exposure`, and near it, since most of the cap's pixels
+/// lie wholly inside it. Pixels not clipped keep their energy up to the
+/// 8-bit steps. The exposure is computed here from the map's mean, apart
+/// from the code under test.
+#[test]
+fn clipped_energy_of_a_bright_cap_is_bounded_by_its_radiance() {
+    use gleam_core::glam::Vec3;
+    use gleam_core::sphere::EquirectMap;
+    let (l, b) = (50.0f32, 0.1f32);
+    let env = EquirectMap::from_fn(256, 128, |d| Vec3::splat(if d.y > 0.95 { l } else { b }));
+    let m = env.mean();
+    let exposure = 0.18 / f64::from(0.2126 * m.x + 0.7152 * m.y + 0.0722 * m.z);
+    let e = gleam_sim::eval::clipped_energy(&env, 2).expect("clipped energy");
+    let top = f64::from(l) * exposure;
+    assert!(top > 2.0, "the cap must clip: L exposure = {top}");
+    assert!(e.clipped > 0 && e.clipped < e.pixels / 4, "{} of {} clipped", e.clipped, e.pixels);
+    assert!(e.clipped_ratio > 1.0 && e.clipped_ratio <= top * 1.001, "ratio {} outside (1, {top}]", e.clipped_ratio);
+    assert!(e.clipped_ratio >= 0.8 * top, "ratio {} below 0.8 x {top}", e.clipped_ratio);
+    assert!((e.unclipped_ratio - 1.0).abs() < 0.02, "unclipped ratio {}", e.unclipped_ratio);
+    assert!(e.clipped_share > 0.0 && e.clipped_share < 1.0, "share {}", e.clipped_share);
+    // A dim map clips nothing.
+    let dim = gleam_sim::eval::clipped_energy(&EquirectMap::filled(64, 32, Vec3::splat(0.2)), 1).expect("clipped energy");
+    assert_eq!((dim.clipped, dim.clipped_share), (0, 0.0));
+    assert!(dim.clipped_ratio.is_nan() && (dim.unclipped_ratio - 1.0).abs() < 0.02, "{dim:?}");
+}

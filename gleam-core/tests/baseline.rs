@@ -1,0 +1,89 @@
+//! The plain unwrap, on the comparison grid and on an offset grid.
+
+mod common;
+
+use gleam_core::baseline::{plain_unwrap, plain_unwrap_offset, OffsetError};
+use gleam_core::capture::{capture, CaptureOptions};
+use gleam_core::geom::dir_to_equirect;
+use gleam_core::glam::{DVec3, Vec3};
+use gleam_core::sphere::EquirectMap;
+use gleam_core::view::{RgbImage, ViewMeta};
+
+/// Four views around the ball (azimuths 0, 90, 180 and 270 degrees), close
+/// enough that the ball is large in the image.
+fn views_of(env: &EquirectMap) -> Vec<(RgbImage, ViewMeta)> {
+    [0.0, 90.0, 180.0, 270.0]
+        .into_iter()
+        .map(|az| {
+            let meta = ViewMeta::looking_at_probe(320, 240, 50.0, DVec3::ZERO, 0.03, az, 20.0, 0.25);
+            let image = capture(env, &meta, &CaptureOptions::default()).image;
+            (image, meta)
+        })
+        .collect()
+}
+
+fn pairs(v: &[(RgbImage, ViewMeta)]) -> Vec<(&RgbImage, &ViewMeta)> {
+    v.iter().map(|(i, m)| (i, m)).collect()
+}
+
+#[test]
+fn plain_unwrap_of_a_constant_environment_is_constant_on_any_grid() {
+    let c = Vec3::new(0.5, 1.0, 2.0);
+    let v = views_of(&EquirectMap::filled(64, 32, c));
+    for offset in [0.0, 0.25, 0.5, 0.9] {
+        let map = plain_unwrap_offset(&pairs(&v), 16, offset).expect("offset in range");
+        assert_eq!((map.width, map.height), (16, 8));
+        for p in &map.pixels {
+            assert_vec_close!(*p, c, 1e-5);
+        }
+    }
+}
+
+#[test]
+fn offset_zero_is_the_plain_unwrap() {
+    let env = EquirectMap::from_fn(128, 64, |d| Vec3::new(d.x.max(0.0), d.y * d.y, 1.0 + d.z));
+    let v = views_of(&env);
+    let a = plain_unwrap(&pairs(&v), 32);
+    let b = plain_unwrap_offset(&pairs(&v), 32, 0.0).expect("offset in range");
+    assert_eq!(a.pixels, b.pixels);
+}
+
+/// With radiance equal to `u`, a cell of the offset grid `c` holds the
+/// directions with `u W` in `[c - f, c + 1 - f)`, so its mean lies there; the
+/// resampling `(1 - f) b[c] + f b[c + 1]` then lies in `[c, c + 1]`, the
+/// comparison cell's own range. Taking the wrong neighbour (`c - 1`) would
+/// put it in `[c - 1, c]` at `f = 1/2`.
+#[test]
+fn offset_cells_are_resampled_onto_the_comparison_cells() {
+    let env = EquirectMap::from_fn(512, 256, |d| Vec3::splat(dir_to_equirect(d).0));
+    let v = views_of(&env);
+    let w = 16;
+    for offset in [0.5, 0.25] {
+        let map = plain_unwrap_offset(&pairs(&v), w, offset).expect("offset in range");
+        let mut checked = 0;
+        for j in 1..map.height - 1 {
+            // Away from the ramp's jump at u = 0 and 1, and from the last
+            // cell, whose right neighbour wraps across it.
+            for c in 2..w - 2 {
+                let x = map.pixels[j * w + c].x * w as f32;
+                assert!(
+                    x >= c as f32 - 1e-3 && x <= (c + 1) as f32 + 1e-3,
+                    "offset {offset}, row {j}, cell {c}: u W = {x}, outside [{c}, {}]",
+                    c + 1
+                );
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 6 * (w - 4));
+    }
+}
+
+#[test]
+fn offsets_out_of_range_are_refused() {
+    let v = views_of(&EquirectMap::filled(16, 8, Vec3::ONE));
+    for bad in [-0.1, 1.0, 1.5, f32::NAN] {
+        let e = plain_unwrap_offset(&pairs(&v), 16, bad).expect_err("refused");
+        assert!(matches!(e, OffsetError::Offset(_)), "{bad}: {e}");
+    }
+    assert_eq!(plain_unwrap_offset(&pairs(&v), 1, 0.5).expect_err("refused"), OffsetError::Width(1));
+}
