@@ -87,6 +87,16 @@ fn parse_views(s: &str) -> std::result::Result<usize, String> {
     }
 }
 
+/// A comparison width for `--cmp-width`: 4 to 1024, even.
+fn parse_cmp_width(s: &str) -> std::result::Result<usize, String> {
+    let w: usize = s.parse().map_err(|e| format!("`{s}` is not a comparison width: {e}"))?;
+    if (4..=1024).contains(&w) && w % 2 == 0 {
+        Ok(w)
+    } else {
+        Err(format!("comparison width {w} is out of range (an even number, 4 to 1024)"))
+    }
+}
+
 /// A grid offset for `--plain-offset`: a number of cells in `[0, 1)`.
 fn parse_offset(s: &str) -> std::result::Result<f32, String> {
     let f: f32 = s.parse().map_err(|e| format!("`{s}` is not a number of cells: {e}"))?;
@@ -231,6 +241,10 @@ enum Command {
         /// comparison grid: what binning on the comparison grid itself is worth.
         #[arg(long, value_parser = parse_offset)]
         plain_offset: Option<f32>,
+        /// Comparison width (cells across; height is half): the resolution truth, estimate and plain unwrap are
+        /// compared at.
+        #[arg(long, default_value_t = COMPARISON_WIDTH, value_parser = parse_cmp_width)]
+        cmp_width: usize,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -258,9 +272,14 @@ enum Command {
 }
 
 fn load(maps_dir: &Path, name: &str) -> Result<(GroundTruth, gleam_core::sphere::EquirectMap)> {
+    load_at(maps_dir, name, COMPARISON_WIDTH)
+}
+
+/// Map `name` and its ground truth at comparison width `width`.
+fn load_at(maps_dir: &Path, name: &str, width: usize) -> Result<(GroundTruth, gleam_core::sphere::EquirectMap)> {
     let path = maps_dir.join(format!("{name}.exr"));
     let (map, _) = gleam_peer::files::read_env_map(&path).with_context(|| format!("loading map `{name}`"))?;
-    Ok((GroundTruth::new(map.clone(), COMPARISON_WIDTH)?, map))
+    Ok((GroundTruth::new(map.clone(), width)?, map))
 }
 
 fn table(rows: &[Row]) -> String {
@@ -553,6 +572,7 @@ fn main() -> Result<()> {
             fill,
             order,
             plain_offset,
+            cmp_width,
             json,
         } => {
             let mut p = Policy::preset(&policy)?;
@@ -580,7 +600,7 @@ fn main() -> Result<()> {
             p.validate()?;
             let mut rows = Vec::new();
             for name in &maps {
-                let (truth, map) = load(&maps_dir, name)?;
+                let (truth, map) = load_at(&maps_dir, name, cmp_width)?;
                 for &n in &views {
                     for kind in [CaptureKind::Hdr, CaptureKind::Ldr] {
                         let v = render_views(&map, n, kind, None, 1);

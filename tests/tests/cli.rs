@@ -49,6 +49,7 @@ fn bad_classroom_arguments_are_refused_by_name() {
         (vec!["estimator-error", "--views", "0"], "0 views is out of range (1 to 64)"),
         (vec!["log-error-by-cell", "--views", "1,x"], "`x` is not a number of views"),
         (vec!["estimator-error", "--face-res", "0"], "policy field `face_res` = 0 is out of range (1 to 2048)"),
+        (vec!["estimator-error", "--cmp-width", "33"], "comparison width 33 is out of range (an even number, 4 to 1024)"),
         (vec!["estimator-error", "--plain-offset", "1"], "grid offset 1 is out of range (0 to 1 cell, 1 excluded)"),
         (vec!["estimator-error", "--plain-offset", "half"], "`half` is not a number of cells"),
         (vec!["estimator-error", "--order", "spiral"], "no sample order `spiral`; the orders are centre-first, stratified, pooled"),
