@@ -19,8 +19,9 @@
 //!   (each sample splats on its own face only; nearest-sample fill by a
 //!   search over all samples per empty texel). The baseline.
 //! * [`fast::FastComposer`]: the same estimator, engineered: seam-aware
-//!   splatting, f64 accumulation, pull-push hole filling in time linear in
-//!   the texels.
+//!   splatting, f64 accumulation, hole filling in time linear in the
+//!   texels by a pyramid of nearest seeds (pulled up, pushed down:
+//!   [`FillMode`]).
 
 pub mod fast;
 pub mod reference;
