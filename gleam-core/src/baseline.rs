@@ -97,7 +97,8 @@ pub enum OffsetError {
 }
 
 /// The plain unwrap binned on a grid offset by `offset` cells in `u`
-/// ([`plain_cells_offset`]), then resampled onto the comparison grid of
+/// (cell `c` of a row holds the directions with `u W + offset` in
+/// `[c, c + 1)`, modulo `W`), then resampled onto the comparison grid of
 /// width `width`: comparison cell `c` spans `[c, c + 1)` in `u W`, which is
 /// the part `1 - f` of offset cell `c` and the part `f` of offset cell
 /// `c + 1` (`f = offset`), and the cells of a row have equal solid angle, so
