@@ -191,6 +191,8 @@ pub fn clipped_energy(env: &EquirectMap, n: usize) -> anyhow::Result<ClippedEner
         let (ls, _) = gleam_core::sampling::sample_view(&l.image, &l.meta, &opts)?;
         anyhow::ensure!(hs.len() == ls.len(), "the HDR and 8-bit views gave {} and {} samples", hs.len(), ls.len());
         for (a, b) in hs.iter().zip(&ls) {
+            // The same pixel of both: the same reflected direction.
+            anyhow::ensure!(a.dir == b.dir, "the HDR and 8-bit samples disagree: {} against {}", a.dir, b.dir);
             let w = f64::from(a.footprint_sr);
             let (lh, ll) = (w * f64::from(a.radiance.element_sum()), w * f64::from(b.radiance.element_sum()));
             all_h += lh;

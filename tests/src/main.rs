@@ -241,8 +241,8 @@ enum Command {
         /// comparison grid: what binning on the comparison grid itself is worth.
         #[arg(long, value_parser = parse_offset)]
         plain_offset: Option<f32>,
-        /// Comparison width (cells across; height is half): the resolution truth, estimate and plain unwrap are
-        /// compared at.
+        /// Comparison width (cells across; height is half; it must divide the maps' width): the resolution truth,
+        /// estimate and plain unwrap are compared at.
         #[arg(long, default_value_t = COMPARISON_WIDTH, value_parser = parse_cmp_width)]
         cmp_width: usize,
         /// Also write every row as JSON here.
