@@ -87,3 +87,23 @@ fn offsets_out_of_range_are_refused() {
     }
     assert_eq!(plain_unwrap_offset(&pairs(&v), 1, 0.5).expect_err("refused"), OffsetError::Width(1));
 }
+
+/// The offset grid's cell 0 spans the seam (`u W` in `[-f, 1 - f)`, modulo
+/// `W`): light just left of the seam (`u` in `[1 - 1/(2W), 1)`) lands in it,
+/// then half of that cell goes to comparison cell 0. At `f = 1/2` cell 0 of
+/// the offset grid is half bright, so comparison cell 0 gets about a quarter
+/// of the light; were the seam's pixels kept in the last cell instead, it
+/// would get none.
+#[test]
+fn the_offset_grid_wraps_at_the_seam() {
+    let w = 16;
+    let env = EquirectMap::from_fn(512, 256, |d| Vec3::splat(if dir_to_equirect(d).0 > 1.0 - 0.5 / w as f32 { 1.0 } else { 0.0 }));
+    let v = views_of(&env);
+    let map = plain_unwrap_offset(&pairs(&v), w, 0.5).expect("offset in range");
+    for j in 2..map.height - 2 {
+        let first = map.pixels[j * w].x;
+        assert!((0.1..=0.4).contains(&first), "row {j}: comparison cell 0 holds {first}, not about 1/4");
+        let second = map.pixels[j * w + 1].x;
+        assert!(second < 0.05, "row {j}: comparison cell 1 holds {second}");
+    }
+}
