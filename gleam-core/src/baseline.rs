@@ -66,10 +66,8 @@ fn plain_cells_offset(views: &[(&RgbImage, &ViewMeta)], width: usize, offset: f3
                 }
                 let r = reflect64(d, hit.normal).normalize().as_vec3();
                 let (u, v) = dir_to_equirect(r);
-                // u = 1 (the seam) stays in the last cell of the comparison
-                // grid, as it always has; on an offset grid it wraps.
-                let x = (u * width as f32 + offset) as usize;
-                let ci = if offset == 0.0 { x.min(width - 1) } else { x % width };
+                // u = 1 is the seam, u = 0: it wraps to cell 0.
+                let ci = ((u * width as f32 + offset) as usize) % width;
                 let cj = ((v * height as f32) as usize).min(height - 1);
                 sum[cj * width + ci] += p.as_dvec3();
                 count[cj * width + ci] += 1;
