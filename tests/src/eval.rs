@@ -85,7 +85,10 @@ pub fn render_views(env: &EquirectMap, n: usize, kind: CaptureKind, pose_error: 
         .collect()
 }
 
-/// Evaluates plain, and each composer, on the same views.
+/// Evaluates plain, each composer and, given `plain_offset`, the plain
+/// unwrap binned on a grid offset by that many cells and resampled onto the
+/// comparison grid ([`plain_unwrap_offset`], method `plain-offset`), on the
+/// same views, in that order.
 pub fn evaluate(
     map: &str,
     truth: &GroundTruth,
@@ -93,6 +96,7 @@ pub fn evaluate(
     capture: CaptureKind,
     policy: &Policy,
     composers: &[ComposerKind],
+    plain_offset: Option<f32>,
 ) -> anyhow::Result<Vec<Row>> {
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
     let plain = plain_unwrap(&pairs, truth.reduced.width);
@@ -134,24 +138,19 @@ pub fn evaluate(
             samples: est.quality.samples_used,
         });
     }
+    if let Some(offset) = plain_offset {
+        let est = plain_unwrap_offset(&pairs, truth.reduced.width, offset)?;
+        rows.push(Row {
+            map: map.to_string(),
+            views: views.len(),
+            capture,
+            method: "plain-offset".into(),
+            error: truth.evaluate_reduced(&est),
+            coverage: f32::NAN,
+            samples: footprint,
+        });
+    }
     Ok(rows)
-}
-
-/// The plain unwrap binned on a grid offset by `offset` cells, resampled onto
-/// the comparison grid ([`plain_unwrap_offset`]): method `plain-offset`
-/// (`samples` 0: the caller knows the ball pixels).
-pub fn plain_offset_row(map: &str, truth: &GroundTruth, views: &[LoadedView], capture: CaptureKind, offset: f32) -> anyhow::Result<Row> {
-    let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
-    let est = plain_unwrap_offset(&pairs, truth.reduced.width, offset)?;
-    Ok(Row {
-        map: map.to_string(),
-        views: views.len(),
-        capture,
-        method: "plain-offset".into(),
-        error: truth.evaluate_reduced(&est),
-        coverage: f32::NAN,
-        samples: 0,
-    })
 }
 
 /// What the clipped pixels of 8-bit views hold, against the same views in HDR.

@@ -275,6 +275,12 @@ fn load(maps_dir: &Path, name: &str) -> Result<(GroundTruth, gleam_core::sphere:
     load_at(maps_dir, name, COMPARISON_WIDTH)
 }
 
+/// Every map of `maps`, each with its name, before anything is printed: a
+/// missing one fails the command without a partial table.
+fn load_all<'a>(maps_dir: &Path, maps: &'a [String]) -> Result<Vec<(&'a String, (GroundTruth, gleam_core::sphere::EquirectMap))>> {
+    maps.iter().map(|name| load(maps_dir, name).map(|m| (name, m))).collect()
+}
+
 /// Map `name` and its ground truth at comparison width `width`.
 fn load_at(maps_dir: &Path, name: &str, width: usize) -> Result<(GroundTruth, gleam_core::sphere::EquirectMap)> {
     let path = maps_dir.join(format!("{name}.exr"));
@@ -604,15 +610,9 @@ fn main() -> Result<()> {
                 for &n in &views {
                     for kind in [CaptureKind::Hdr, CaptureKind::Ldr] {
                         let v = render_views(&map, n, kind, None, 1);
-                        let r = evaluate(name, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast])?;
+                        let r = evaluate(name, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast], plain_offset)?;
                         eprint!(".");
-                        let pixels = r[0].samples;
                         rows.extend(r);
-                        if let Some(f) = plain_offset {
-                            let mut row = gleam_sim::eval::plain_offset_row(name, &truth, &v, kind, f)?;
-                            row.samples = pixels;
-                            rows.push(row);
-                        }
                     }
                 }
             }
@@ -620,7 +620,8 @@ fn main() -> Result<()> {
             print!("{}", table(&rows));
             let mut worse = 0;
             // Each configuration's rows: plain, reference, fast (and plain-offset).
-            for chunk in rows.chunks(if plain_offset.is_some() { 4 } else { 3 }) {
+            let per = 3 + usize::from(plain_offset.is_some());
+            for chunk in rows.chunks(per) {
                 let (plain, fast) = (&chunk[0], &chunk[2]);
                 if fast.error.log_rmse > plain.error.log_rmse || fast.error.sh_max_rel > plain.error.sh_max_rel {
                     worse += 1;
@@ -636,11 +637,11 @@ fn main() -> Result<()> {
                     );
                 }
             }
-            let configs = rows.len() / if plain_offset.is_some() { 4 } else { 3 };
+            let configs = rows.len() / per;
             println!("configurations where fast is worse than the plain unwrap: {worse} of {configs}");
             if plain_offset.is_some() {
                 let (mut log, mut sh, mut any) = (0, 0, 0);
-                for chunk in rows.chunks(4) {
+                for chunk in rows.chunks(per) {
                     let (fast, offset) = (&chunk[2], &chunk[3]);
                     let (l, s) = (fast.error.log_rmse > offset.error.log_rmse, fast.error.sh_max_rel > offset.error.sh_max_rel);
                     log += usize::from(l);
@@ -661,9 +662,7 @@ fn main() -> Result<()> {
             let mut p = Policy::preset("SV")?;
             p.samples_per_list = samples;
             p.validate()?;
-            // Every map is loaded before anything is printed: a missing one
-            // fails the command without a partial table.
-            let loaded: Vec<_> = maps.iter().map(|name| load(&maps_dir, name).map(|m| (name, m))).collect::<Result<_>>()?;
+            let loaded = load_all(&maps_dir, &maps)?;
             println!("| map | views | ball pixels a cell | area | plain: part of log RMSE² | fast: part of log RMSE² |");
             println!("|---|---|---|---|---|---|");
             for (name, (truth, map)) in &loaded {
@@ -684,7 +683,7 @@ fn main() -> Result<()> {
             }
         }
         Command::ClippedEnergy { sweep: Sweep { maps_dir, maps, views } } => {
-            let loaded: Vec<_> = maps.iter().map(|name| load(&maps_dir, name).map(|m| (name, m))).collect::<Result<_>>()?;
+            let loaded = load_all(&maps_dir, &maps)?;
             println!("| map | views | ball pixels | clipped | clipped share of the HDR energy | HDR / 8-bit energy, clipped | HDR / 8-bit energy, not clipped |");
             println!("|---|---|---|---|---|---|---|");
             for (name, (_, map)) in &loaded {
@@ -725,7 +724,7 @@ fn main() -> Result<()> {
                     let (truth, map) = load(&maps_dir, m)?;
                     for &nv in &views {
                         let v = render_views(&map, nv, CaptureKind::Hdr, *pe, 7);
-                        let r = evaluate(m, &truth, &v, CaptureKind::Hdr, &p, &[ComposerKind::Fast])?;
+                        let r = evaluate(m, &truth, &v, CaptureKind::Hdr, &p, &[ComposerKind::Fast], None)?;
                         sl += f64::from(r[1].error.log_rmse);
                         ss += f64::from(r[1].error.sh_max_rel);
                         n += 1;
