@@ -349,49 +349,51 @@ fn incremental_composition_matches_composing_from_scratch() {
     // Batches from 5 sources at 30 Hz into a store with a 200 ms age and a
     // capacity that evicts (and shortens) batches; after each step the
     // incremental composition must equal a fresh one of the live samples.
-    let mut rng = Rng::new(7);
-    let params = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid };
-    let mut store = SampleStore::new(StoreConfig { max_age_ms: 200, capacity: 2500 });
-    let mut inc = IncrementalComposer::new();
-    let mut out = Composition::empty();
-    let mut fresh = FastComposer::default();
-    let dirs = fibonacci_sphere(4000);
-    let mut worst = 0.0f32;
-    for step in 0..(REBUILD_EVERY as i64 + 40) {
-        let now = step * 33;
-        for src in 0..5u32 {
-            let n = 100 + (rng.next_u64() % 300) as usize;
-            let samples: Vec<Sample> = (0..n)
-                .map(|_| {
-                    let d = dirs[(rng.next_u64() % dirs.len() as u64) as usize];
-                    Sample {
-                        reliability: 0.2 + rng.uniform() as f32,
-                        footprint_sr: 1e-3 * (0.5 + rng.uniform() as f32),
-                        timestamp_ms: now,
-                        source: src,
-                        ..sample(d, smooth(d) * (0.5 + rng.uniform() as f32))
-                    }
-                })
-                .collect();
-            store.handle_batch(Batch { source: src, timestamp_ms: now, samples }, now).expect("fresh batch");
+    for fill in [FillMode::Pyramid, FillMode::Exact] {
+        let mut rng = Rng::new(7);
+        let params = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0, fill };
+        let mut store = SampleStore::new(StoreConfig { max_age_ms: 200, capacity: 2500 });
+        let mut inc = IncrementalComposer::new();
+        let mut out = Composition::empty();
+        let mut fresh = FastComposer::default();
+        let dirs = fibonacci_sphere(4000);
+        let mut worst = 0.0f32;
+        for step in 0..(REBUILD_EVERY as i64 + 40) {
+            let now = step * 33;
+            for src in 0..5u32 {
+                let n = 100 + (rng.next_u64() % 300) as usize;
+                let samples: Vec<Sample> = (0..n)
+                    .map(|_| {
+                        let d = dirs[(rng.next_u64() % dirs.len() as u64) as usize];
+                        Sample {
+                            reliability: 0.2 + rng.uniform() as f32,
+                            footprint_sr: 1e-3 * (0.5 + rng.uniform() as f32),
+                            timestamp_ms: now,
+                            source: src,
+                            ..sample(d, smooth(d) * (0.5 + rng.uniform() as f32))
+                        }
+                    })
+                    .collect();
+                store.handle_batch(Batch { source: src, timestamp_ms: now, samples }, now).expect("fresh batch");
+            }
+            store.handle_timeout(now);
+            let delta = inc.delta(&store, now);
+            inc.apply(delta, &params, &mut NoClock, &mut out).expect("composes");
+            let mut live = Vec::new();
+            store.live_samples(now, &mut live);
+            let want = fresh.compose(&live, &params, &mut NoClock).expect("composes");
+            assert_eq!(out.reached, want.reached, "step {step}: the same texels are reached");
+            for (a, b) in out.cubemap.texels.iter().zip(&want.cubemap.texels) {
+                let rel = (*a - *b).abs().max_element() / b.max_element().max(1e-3);
+                worst = worst.max(rel);
+            }
+            assert!((out.coverage - want.coverage).abs() < 1e-5, "step {step}");
+            let held: usize = inc.held().map(|(_, s)| s.len()).sum();
+            assert_eq!(held, live.len(), "step {step}: it holds exactly the live samples");
         }
-        store.handle_timeout(now);
-        let delta = inc.delta(&store, now);
-        inc.apply(delta, &params, &mut NoClock, &mut out).expect("composes");
-        let mut live = Vec::new();
-        store.live_samples(now, &mut live);
-        let want = fresh.compose(&live, &params, &mut NoClock).expect("composes");
-        assert_eq!(out.reached, want.reached, "step {step}: the same texels are reached");
-        for (a, b) in out.cubemap.texels.iter().zip(&want.cubemap.texels) {
-            let rel = (*a - *b).abs().max_element() / b.max_element().max(1e-3);
-            worst = worst.max(rel);
-        }
-        assert!((out.coverage - want.coverage).abs() < 1e-5, "step {step}");
-        let held: usize = inc.held().map(|(_, s)| s.len()).sum();
-        assert_eq!(held, live.len(), "step {step}: it holds exactly the live samples");
+        println!("{fill:?}: worst relative texel difference over {} steps: {worst:e}", REBUILD_EVERY + 40);
+        assert!(worst < 1e-4, "{fill:?}: incremental and fresh compositions differ by {worst}");
     }
-    println!("worst relative texel difference over {} steps: {worst:e}", REBUILD_EVERY + 40);
-    assert!(worst < 1e-4, "incremental and fresh compositions differ by {worst}");
 }
 
 #[test]
@@ -432,7 +434,7 @@ fn fast_output_does_not_depend_on_threads() {
                 s.push(Sample { reliability: 0.5, ..sample(d, Vec3::new(3.0, 2.0, 1.0)) });
             }
         }
-        for fill in [FillMode::Pyramid, FillMode::Local] {
+        for fill in [FillMode::Pyramid, FillMode::Local, FillMode::Exact] {
             let p = ComposeParams { face_res: res, radius, sharpness: 2.0, fill };
             let one = FastComposer::with_threads(1).compose(&s, &p, &mut NoClock).expect("compose");
             for threads in 2..=5 {
@@ -540,4 +542,67 @@ fn one_sample_reaches_exactly_the_texels_within_the_radius() {
         checked += 1;
     }
     assert!(checked > 250, "{checked} positions checked");
+}
+
+#[test]
+fn exact_fill_is_the_reference_search() {
+    // FillMode::Exact must give every texel the splat did not reach exactly
+    // what a search over all samples gives it, the reference's rule written
+    // here again: the largest `d · s` in f32, the samples with that score
+    // averaged with the weights `r s` in f64, in input order. Uniform and
+    // clustered samples, a handful of them, samples on face edges and cube
+    // corners, repeated directions (ties), odd resolutions (partial leaves).
+    use gleam_core::compose::sharpness_weight;
+    use gleam_core::rng::Rng;
+    let mut rng = Rng::new(5);
+    let cases =
+        [(5, 1, 0), (8, 3, 0), (16, 40, 1), (33, 200, 1), (37, 700, 2), (64, 2000, 0), (128, 4000, 0), (128, 300, 1), (128, 4000, 2)];
+    let mut checked = 0;
+    for (res, n, kind) in cases {
+        let axis = Vec3::new(-0.2, 0.5, 0.8).normalize();
+        let mut s: Vec<Sample> = Vec::new();
+        while s.len() < n {
+            let v = Vec3::new(rng.uniform() as f32 - 0.5, rng.uniform() as f32 - 0.5, rng.uniform() as f32 - 0.5);
+            let d = match kind {
+                1 => axis + 0.3 * v,
+                // On face edges and at corners: two or three coordinates equal in size.
+                2 if s.len() % 3 == 0 => Vec3::new(v.x.signum(), v.y.signum(), if s.len() % 2 == 0 { v.z.signum() } else { v.z }),
+                _ => v,
+            };
+            let Some(d) = d.try_normalize() else { continue };
+            s.push(Sample {
+                reliability: 0.1 + rng.uniform() as f32,
+                footprint_sr: 1e-4 * (1.0 + 9.0 * rng.uniform() as f32),
+                ..sample(d, Vec3::new(1.0 + s.len() as f32, rng.uniform() as f32, 2.0))
+            });
+            if kind == 2 && s.len() % 5 == 0 {
+                // The same direction again, another value: a tie.
+                let last = s[s.len() - 1];
+                s.push(Sample { radiance: last.radiance * 3.0, reliability: 0.7, ..last });
+            }
+        }
+        let p = ComposeParams { face_res: res, radius: 1.0, sharpness: 2.0, fill: FillMode::Exact };
+        let f = FastComposer::default().compose(&s, &p, &mut NoClock).expect("fast");
+        let geo = CubeGeometry::new(res);
+        for k in (0..geo.len()).filter(|&k| !f.reached[k]) {
+            let d = geo.dirs[k];
+            let mut best = f32::NEG_INFINITY;
+            let mut sum = gleam_core::glam::DVec4::ZERO;
+            for x in &s {
+                let c = d.dot(x.dir);
+                if c >= best {
+                    if c > best {
+                        best = c;
+                        sum = gleam_core::glam::DVec4::ZERO;
+                    }
+                    sum += x.radiance.as_dvec3().extend(1.0) * f64::from(x.reliability * sharpness_weight(x, res, &p));
+                }
+            }
+            let want = (sum.truncate() / sum.w).as_vec3();
+            assert_eq!(f.cubemap.texels[k], want, "res {res}, {n} samples, kind {kind}, texel {k}: not the nearest samples' value");
+            checked += 1;
+        }
+    }
+    println!("{checked} holes take exactly the value of a search over all samples");
+    assert!(checked > 100_000, "only {checked} holes were checked");
 }

@@ -37,6 +37,7 @@ enum ComposerArg {
 enum FillArg {
     Pyramid,
     Local,
+    Exact,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -153,6 +154,7 @@ impl PolicyArgs {
             p.fill = match v {
                 FillArg::Pyramid => FillMode::Pyramid,
                 FillArg::Local => FillMode::Local,
+                FillArg::Exact => FillMode::Exact,
             };
         }
         p.validate()?;

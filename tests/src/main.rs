@@ -114,6 +114,8 @@ enum FillArg {
     Pyramid,
     /// A search of the nearest reached texels first.
     Local,
+    /// The reference's nearest-sample fill, exactly.
+    Exact,
 }
 
 /// A sample order by its name (`--order`).
@@ -598,6 +600,7 @@ fn main() -> Result<()> {
                 p.fill = match v {
                     FillArg::Pyramid => gleam_core::compose::FillMode::Pyramid,
                     FillArg::Local => gleam_core::compose::FillMode::Local,
+                    FillArg::Exact => gleam_core::compose::FillMode::Exact,
                 };
             }
             if let Some(v) = order {

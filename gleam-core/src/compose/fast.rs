@@ -215,6 +215,8 @@ pub struct FastComposer {
     /// splat reads them (looking each up by index in the splat took a fifth
     /// of its time, measured: cache misses).
     sorted: Vec<Splat>,
+    /// The exact fill's buckets and its samples ([`FillMode::Exact`] only).
+    nearest: super::nearest::NearestFill,
 }
 
 /// A placed sample, as the splat reads it.
@@ -254,6 +256,7 @@ impl FastComposer {
             order: Vec::new(),
             order_tmp: Vec::new(),
             sorted: Vec::new(),
+            nearest: super::nearest::NearestFill::default(),
         }
     }
 }
@@ -1280,9 +1283,17 @@ impl FastComposer {
         let res = params.face_res;
         self.order.clear();
         self.placed.clear();
+        self.nearest.srcs.clear();
         for s in samples {
             if !sample_is_valid(s) {
                 continue;
+            }
+            if params.fill == FillMode::Exact {
+                self.nearest.srcs.push(super::nearest::Src {
+                    dir: s.dir,
+                    radiance: s.radiance,
+                    w: s.reliability * sharpness_weight(s, res, params),
+                });
             }
             if let Some(p) = place(s.dir, res) {
                 let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
@@ -1578,6 +1589,10 @@ impl FastComposer {
     /// from level 1 already when `l2_pulled`).
     fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize, mode: FillMode, l2_pulled: bool) {
         let Some(geo) = self.geometry.as_ref() else { return };
+        if mode == FillMode::Exact {
+            self.nearest.fill(texels, reached, &geo.dirs, res);
+            return;
+        }
         if self.levels.is_empty() {
             // The finest level is the top: nearest fill directly.
             let n = texels.len();
@@ -1976,6 +1991,15 @@ impl IncrementalComposer {
         }
         let covered: f64 = inner.row_cover.iter().sum();
         let resolve_ms = lap.lap_ms();
+        self.inner.nearest.srcs.clear();
+        if params.fill == FillMode::Exact {
+            // The held samples in batch order: the order the same samples
+            // would be composed in from scratch.
+            for s in self.held.values().flatten().filter(|s| sample_is_valid(s)) {
+                let w = s.reliability * sharpness_weight(s, res, params);
+                self.inner.nearest.srcs.push(super::nearest::Src { dir: s.dir, radiance: s.radiance, w });
+            }
+        }
         self.inner.finish(out, res, params.fill, covered, [splat_ms, resolve_ms], false, &mut lap);
         Ok(())
     }

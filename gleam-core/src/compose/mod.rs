@@ -24,6 +24,7 @@
 //!   [`FillMode`]).
 
 pub mod fast;
+mod nearest;
 pub mod reference;
 
 use crate::clock::{Clock, StageTimes};
@@ -70,6 +71,12 @@ pub enum FillMode {
     /// 8 texels or fewer have no pyramid: both modes search every reached
     /// texel there.)
     Local,
+    /// Each empty texel takes exactly what the reference composer's search
+    /// over all samples gives it (the nearest sample's radiance, ties
+    /// averaged), found through a quadtree of sample buckets with angular
+    /// bounds instead of a search per texel: the reference's accuracy, and
+    /// slower than `Pyramid` (docs/results.md).
+    Exact,
 }
 
 /// The weight factor of a sample for its sharpness:

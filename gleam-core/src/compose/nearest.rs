@@ -1,0 +1,422 @@
+//! The exact nearest-sample fill ([`super::FillMode::Exact`]): every texel
+//! no sample reached takes what the reference composer gives it, the
+//! radiance of the sample nearest by angle (largest `d · s` in f32), the
+//! samples equally near averaged with the splat's weights `r_i s_i` (in
+//! f64), found without a search over all samples per texel.
+//!
+//! Samples are kept in buckets: a quadtree on each face, whose leaves are
+//! `LEAF x LEAF` texels. Each bucket has a centre direction `c_B` and an
+//! angular radius `rho_B` (the largest angle from `c_B` to a corner: the
+//! bucket is a spherical quadrilateral within a hemisphere, so no point of
+//! it is farther). For each leaf `C` with texels to fill, centre `q`:
+//!
+//! 1. `a = min_s angle(s, q)`, the nearest sample to `q`, by a depth-first
+//!    search nearest child first, skipping a bucket when
+//!    `angle(q, c_B) - rho_B > a` (no sample in it can be nearer).
+//! 2. The candidates: every sample with `angle(s, q) <= a + 2 rho_C`. For
+//!    any texel `x` of `C` and its nearest sample `s*`:
+//!    `angle(s*, x) <= angle(s_q, x) <= a + rho_C`, so
+//!    `angle(s*, q) <= a + 2 rho_C`; so are all samples tied with `s*`.
+//! 3. Each texel to fill takes the reference's rule over the candidates,
+//!    in input order (so ties are summed in the reference's order).
+//!
+//! Angles are compared as cosines, with `cos(a + b) = cos a cos b - sin a
+//! sin b` (no inverse trigonometry), each bound widened by [`SLACK`] so
+//! that f32 rounding can only add candidates, never drop one.
+
+use super::place;
+use crate::cubemap::Face;
+use glam::{DVec3, DVec4, Vec3};
+
+/// Leaf buckets are this many texels on a side.
+const LEAF: usize = 4;
+
+/// Added to every bound (in cosine, about radians here), far above f32
+/// rounding of unit dot products (~1e-7), far below a texel (~1e-2).
+const SLACK: f32 = 1e-5;
+
+/// One level of buckets: `res` buckets on a face's side.
+#[derive(Debug, Clone, Default)]
+struct Level {
+    /// Buckets on a side of a face.
+    res: usize,
+    /// Unit centre direction of each bucket (`(face * res + j) * res + i`).
+    centre: Vec<Vec3>,
+    /// `cos` and `sin` of each bucket's angular radius (widened).
+    radius: Vec<(f32, f32)>,
+    /// Samples in each bucket, this composition.
+    count: Vec<u32>,
+    /// The children of each bucket in the level below (`u32::MAX`: none).
+    children: Vec<[u32; 4]>,
+}
+
+/// A sample as the fill reads it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Src {
+    /// Its unit direction (as given).
+    pub dir: Vec3,
+    /// Its radiance.
+    pub radiance: Vec3,
+    /// Its weight `r_i s_i`, as the splat computes it.
+    pub w: f32,
+}
+
+/// The buckets and scratch of the exact fill, kept between compositions.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct NearestFill {
+    /// Face resolution (texels) the tables are for; 0 before the first use.
+    res: usize,
+    /// Levels from the leaves (index 0) up to one bucket a face.
+    levels: Vec<Level>,
+    /// Per leaf, `cos` of its clearance in the blocks of `(2 n + 1)²`
+    /// leaves around it on its face (`n` = 1 to 3; clipped at the face's
+    /// edges): the angle from the leaf's centre to the nearest point
+    /// outside the block, less [`SLACK`]. A sample within that angle of the
+    /// centre lies in the block, so the block alone is searched.
+    clearance: [Vec<f32>; 3],
+    /// The samples to fill from, in input order.
+    pub srcs: Vec<Src>,
+    /// Sample indices grouped by leaf (ascending within a leaf).
+    by_leaf: Vec<u32>,
+    /// Start of each leaf's indices in `by_leaf` (one more entry at the end).
+    leaf_start: Vec<u32>,
+    /// Scratch: the leaf of each sample.
+    leaf_of: Vec<u32>,
+    /// Scratch: the search's stack of `(level, bucket)`.
+    stack: Vec<(u32, u32)>,
+    /// Scratch: the candidates of one leaf.
+    cand: Vec<u32>,
+}
+
+/// `cos(a + b)` from `(cos a, sin a)` and `(cos b, sin b)`, or `None` when
+/// `a + b >= pi` (no bound: every direction is within `a + b`).
+#[inline]
+fn cos_sum((ca, sa): (f32, f32), (cb, sb): (f32, f32)) -> Option<f32> {
+    // a + b >= pi  <=>  a >= pi - b  <=>  cos a <= -cos b.
+    if ca <= -cb {
+        None
+    } else {
+        Some(ca * cb - sa * sb)
+    }
+}
+
+/// `(cos a, sin a)` from `cos a`, `a` in `[0, pi]`.
+#[inline]
+fn with_sin(c: f32) -> (f32, f32) {
+    let c = c.clamp(-1.0, 1.0);
+    (c, (1.0 - c * c).max(0.0).sqrt())
+}
+
+impl Level {
+    fn new(face_res: usize, side: usize) -> Level {
+        let res = face_res.div_ceil(side);
+        let n = 6 * res * res;
+        let mut centre = Vec::with_capacity(n);
+        let mut radius = Vec::with_capacity(n);
+        let coord = |t: usize| 2.0 * (t.min(face_res) as f64) / face_res as f64 - 1.0;
+        let point = |f: Face, s: f64, t: f64| f.point(s as f32, t as f32).as_dvec3().normalize();
+        for f in Face::ALL {
+            for j in 0..res {
+                for i in 0..res {
+                    let (s0, s1) = (coord(i * side), coord((i + 1) * side));
+                    let (t0, t1) = (coord(j * side), coord((j + 1) * side));
+                    let c = point(f, 0.5 * (s0 + s1), 0.5 * (t0 + t1));
+                    let mut rho = 0.0f64;
+                    for (s, t) in [(s0, t0), (s1, t0), (s0, t1), (s1, t1)] {
+                        rho = rho.max(angle(c, point(f, s, t)));
+                    }
+                    // Widened for the f32 centre and for rounding.
+                    let rho = rho + 1e-5;
+                    centre.push(c.as_vec3().normalize());
+                    radius.push((rho.cos() as f32, rho.sin() as f32));
+                }
+            }
+        }
+        Level { res, centre, radius, count: vec![0; n], children: Vec::new() }
+    }
+}
+
+fn angle(a: DVec3, b: DVec3) -> f64 {
+    a.cross(b).length().atan2(a.dot(b))
+}
+
+impl NearestFill {
+    /// Builds the tables for faces of `res` texels (kept while `res` stays).
+    fn prepare(&mut self, res: usize) {
+        if self.res == res {
+            return;
+        }
+        self.levels.clear();
+        let mut side = LEAF;
+        loop {
+            let l = Level::new(res, side);
+            let top = l.res == 1;
+            self.levels.push(l);
+            if top {
+                break;
+            }
+            side *= 2;
+        }
+        for l in 1..self.levels.len() {
+            let (fr, cr) = (self.levels[l - 1].res, self.levels[l].res);
+            let mut children = Vec::with_capacity(6 * cr * cr);
+            for f in 0..6 {
+                for j in 0..cr {
+                    for i in 0..cr {
+                        let mut c = [u32::MAX; 4];
+                        for (k, (dj, di)) in [(0, 0), (0, 1), (1, 0), (1, 1)].into_iter().enumerate() {
+                            let (cj, ci) = (2 * j + dj, 2 * i + di);
+                            if cj < fr && ci < fr {
+                                c[k] = ((f * fr + cj) * fr + ci) as u32;
+                            }
+                        }
+                        children.push(c);
+                    }
+                }
+            }
+            self.levels[l].children = children;
+        }
+        let lr = self.levels[0].res;
+        let plane = |f: Face, s: bool, c: f64| -> DVec3 {
+            // The great circle of the directions at face coordinate `c` in
+            // `s` (else `t`): spanned by two of its points.
+            let p = |u: f64| if s { f.point(c as f32, u as f32) } else { f.point(u as f32, c as f32) }.as_dvec3();
+            p(-1.0).cross(p(1.0)).normalize()
+        };
+        for (n, table) in [1usize, 2, 3].into_iter().zip(self.clearance.iter_mut()) {
+            table.clear();
+            let coord = |t: usize| 2.0 * ((t * LEAF).min(res) as f64) / res as f64 - 1.0;
+            for f in Face::ALL {
+                for lj in 0..lr {
+                    for li in 0..lr {
+                        let q = self.levels[0].centre[(f as usize * lr + lj) * lr + li].as_dvec3();
+                        let (s0, s1) = (coord(li.saturating_sub(n)), coord((li + n + 1).min(lr)));
+                        let (t0, t1) = (coord(lj.saturating_sub(n)), coord((lj + n + 1).min(lr)));
+                        let mut clear = f64::INFINITY;
+                        for (is_s, c) in [(true, s0), (true, s1), (false, t0), (false, t1)] {
+                            clear = clear.min(q.dot(plane(f, is_s, c)).abs().clamp(0.0, 1.0).asin());
+                        }
+                        table.push(((clear - f64::from(SLACK)).max(0.0)).cos() as f32);
+                    }
+                }
+            }
+        }
+        self.res = res;
+    }
+
+    /// Appends the samples of the block of `(2 n + 1)²` leaves around `leaf`
+    /// on its face (clipped at the face's edges) with `q · s >= min_cos`
+    /// to [`Self::cand`], or, with `min_cos` `None`, returns their largest
+    /// `q · s` (−2 for none).
+    fn scan_block(&mut self, leaf: usize, n: usize, q: Vec3, min_cos: Option<f32>) -> f32 {
+        let lr = self.levels[0].res;
+        let (f, lj, li) = (leaf / (lr * lr), leaf / lr % lr, leaf % lr);
+        let mut best = -2.0f32;
+        for j in lj.saturating_sub(n)..(lj + n + 1).min(lr) {
+            let row = (f * lr + j) * lr;
+            let (a, z) = (self.leaf_start[row + li.saturating_sub(n)] as usize, self.leaf_start[row + (li + n + 1).min(lr)] as usize);
+            for &idx in &self.by_leaf[a..z] {
+                let c = q.dot(self.srcs[idx as usize].dir);
+                match min_cos {
+                    None => best = best.max(c),
+                    Some(m) => {
+                        if c >= m {
+                            self.cand.push(idx);
+                        }
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    /// Fills every texel of `texels` (faces of `res`, as the cubemap) with
+    /// `reached` false from [`Self::srcs`]; `dirs` are the texel directions.
+    pub(crate) fn fill(&mut self, texels: &mut [Vec3], reached: &[bool], dirs: &[Vec3], res: usize) {
+        self.prepare(res);
+        let Some(leaves) = self.levels.first() else { return };
+        let lr = leaves.res;
+        let n_leaf = 6 * lr * lr;
+        // Group the samples by leaf (a stable counting sort).
+        self.leaf_of.clear();
+        for s in &self.srcs {
+            let leaf = match place(s.dir, res) {
+                Some(p) => {
+                    let i = (p.px.max(0.0) as usize).min(res - 1) / LEAF;
+                    let j = (p.py.max(0.0) as usize).min(res - 1) / LEAF;
+                    ((p.face as usize * lr + j) * lr + i) as u32
+                }
+                None => u32::MAX,
+            };
+            self.leaf_of.push(leaf);
+        }
+        self.leaf_start.clear();
+        self.leaf_start.resize(n_leaf + 1, 0);
+        for &l in &self.leaf_of {
+            if l != u32::MAX {
+                self.leaf_start[l as usize + 1] += 1;
+            }
+        }
+        for k in 0..n_leaf {
+            self.leaf_start[k + 1] += self.leaf_start[k];
+        }
+        self.by_leaf.clear();
+        self.by_leaf.resize(self.leaf_start[n_leaf] as usize, 0);
+        {
+            let mut at: Vec<u32> = self.leaf_start[..n_leaf].to_vec();
+            for (idx, &l) in self.leaf_of.iter().enumerate() {
+                if l != u32::MAX {
+                    self.by_leaf[at[l as usize] as usize] = idx as u32;
+                    at[l as usize] += 1;
+                }
+            }
+        }
+        // Counts up the levels.
+        for (k, c) in self.levels[0].count.iter_mut().enumerate() {
+            *c = self.leaf_start[k + 1] - self.leaf_start[k];
+        }
+        for l in 1..self.levels.len() {
+            let (lo, hi) = self.levels.split_at_mut(l);
+            let (fine, coarse) = (&lo[l - 1], &mut hi[0]);
+            coarse.count.iter_mut().for_each(|c| *c = 0);
+            let (fr, cr) = (fine.res, coarse.res);
+            for (k, &c) in fine.count.iter().enumerate() {
+                let (f, j, i) = (k / (fr * fr), k / fr % fr, k % fr);
+                coarse.count[(f * cr + j / 2) * cr + i / 2] += c;
+            }
+        }
+        // Each leaf with texels to fill.
+        for leaf in 0..n_leaf {
+            let (f, lj, li) = (leaf / (lr * lr), leaf / lr % lr, leaf % lr);
+            let (i0, i1) = (li * LEAF, ((li + 1) * LEAF).min(res));
+            let (j0, j1) = (lj * LEAF, ((lj + 1) * LEAF).min(res));
+            let base = f * res * res;
+            if (j0..j1).all(|j| reached[base + j * res + i0..base + j * res + i1].iter().all(|&r| r)) {
+                continue;
+            }
+            self.candidates(leaf);
+            for j in j0..j1 {
+                for i in i0..i1 {
+                    let k = base + j * res + i;
+                    if reached[k] {
+                        continue;
+                    }
+                    let d = dirs[k];
+                    let mut best = f32::NEG_INFINITY;
+                    let mut sum = DVec4::ZERO;
+                    for &c in &self.cand {
+                        let s = &self.srcs[c as usize];
+                        let dot = d.dot(s.dir);
+                        if dot >= best {
+                            if dot > best {
+                                best = dot;
+                                sum = DVec4::ZERO;
+                            }
+                            sum += s.radiance.as_dvec3().extend(1.0) * f64::from(s.w);
+                        }
+                    }
+                    texels[k] = if sum.w > 0.0 { (sum.truncate() / sum.w).as_vec3() } else { Vec3::ZERO };
+                }
+            }
+        }
+    }
+
+    /// The candidates of leaf `leaf` into [`Self::cand`], in input order.
+    fn candidates(&mut self, leaf: usize) {
+        self.cand.clear();
+        let top = self.levels.len() - 1;
+        let q = self.levels[0].centre[leaf];
+        let rho_c = self.levels[0].radius[leaf];
+        // 1. The nearest sample to q: its cosine. The 3x3 block first: a
+        // sample there within its clearance is nearer than any outside.
+        let mut best = self.scan_block(leaf, 1, q, None);
+        self.stack.clear();
+        if best < self.clearance[0][leaf] {
+            let roots = &self.levels[top];
+            let mut order = [(0.0f32, 0u32); 6];
+            for (b, o) in order.iter_mut().enumerate() {
+                *o = (q.dot(roots.centre[b]), b as u32);
+            }
+            order.sort_by(|a, b| a.0.total_cmp(&b.0));
+            self.stack.extend(order.iter().map(|&(_, b)| (top as u32, b)));
+            while let Some((l, b)) = self.stack.pop() {
+                let level = &self.levels[l as usize];
+                if level.count[b as usize] == 0 {
+                    continue;
+                }
+                if best > -2.0 {
+                    if let Some(bound) = cos_sum(with_sin(best), level.radius[b as usize]) {
+                        if q.dot(level.centre[b as usize]) < bound - SLACK {
+                            continue;
+                        }
+                    }
+                }
+                if l == 0 {
+                    let (a, z) = (self.leaf_start[b as usize] as usize, self.leaf_start[b as usize + 1] as usize);
+                    for &idx in &self.by_leaf[a..z] {
+                        best = best.max(q.dot(self.srcs[idx as usize].dir));
+                    }
+                    continue;
+                }
+                let fine = &self.levels[l as usize - 1];
+                let mut kids = [(f32::NEG_INFINITY, u32::MAX); 4];
+                let mut nk = 0;
+                for kb in level.children[b as usize] {
+                    if kb != u32::MAX && fine.count[kb as usize] > 0 {
+                        kids[nk] = (q.dot(fine.centre[kb as usize]), kb);
+                        nk += 1;
+                    }
+                }
+                kids[..nk].sort_by(|a, b| a.0.total_cmp(&b.0));
+                self.stack.extend(kids[..nk].iter().map(|&(_, kb)| (l - 1, kb)));
+            }
+        }
+        if best <= -2.0 {
+            return;
+        }
+        // 2. Every sample within a + 2 rho_C of q: from the 3x3, 5x5 or 7x7 block
+        // when that angle is within its clearance, else through the tree.
+        let (cr, sr) = rho_c;
+        let two_rho = (2.0 * cr * cr - 1.0, 2.0 * sr * cr);
+        let phi = cos_sum(with_sin(best), two_rho).map(with_sin);
+        if let Some((c, _)) = phi {
+            for n in [1, 2, 3] {
+                if c >= self.clearance[n - 1][leaf] {
+                    self.scan_block(leaf, n, q, Some(c - SLACK));
+                    self.cand.sort_unstable();
+                    return;
+                }
+            }
+        }
+        self.stack.clear();
+        self.stack.extend((0..6u32).map(|b| (top as u32, b)));
+        while let Some((l, b)) = self.stack.pop() {
+            let level = &self.levels[l as usize];
+            if level.count[b as usize] == 0 {
+                continue;
+            }
+            if let Some(phi) = phi {
+                if let Some(bound) = cos_sum(phi, level.radius[b as usize]) {
+                    if q.dot(level.centre[b as usize]) < bound - SLACK {
+                        continue;
+                    }
+                }
+            }
+            if l == 0 {
+                let (a, z) = (self.leaf_start[b as usize] as usize, self.leaf_start[b as usize + 1] as usize);
+                for &idx in &self.by_leaf[a..z] {
+                    if phi.is_none_or(|(c, _)| q.dot(self.srcs[idx as usize].dir) >= c - SLACK) {
+                        self.cand.push(idx);
+                    }
+                }
+                continue;
+            }
+            for kb in level.children[b as usize] {
+                if kb != u32::MAX {
+                    self.stack.push((l - 1, kb));
+                }
+            }
+        }
+        self.cand.sort_unstable();
+    }
+}
