@@ -84,8 +84,9 @@ struct PolicyArgs {
     /// Composer.
     #[arg(long, value_enum, default_value = "fast")]
     composer: ComposerArg,
-    /// How the fast composer fills the texels no sample reached: pyramid (fastest) or local (a search of the
-    /// nearest reached texels first: about as accurate as the reference, slower; docs/results.md).
+    /// How the fast composer fills the texels no sample reached: pyramid (fastest), local (a search of the
+    /// nearest reached texels first: about as accurate as the reference, slower) or exact (the reference's
+    /// nearest-sample value exactly, slower still; docs/results.md).
     #[arg(long, value_enum)]
     fill: Option<FillArg>,
 }

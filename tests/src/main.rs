@@ -232,7 +232,7 @@ enum Command {
         /// Cube face resolution, texels (overrides the preset's).
         #[arg(long)]
         face_res: Option<usize>,
-        /// The fast composer's fill: pyramid (the default) or local.
+        /// The fast composer's fill: pyramid (the default), local or exact.
         #[arg(long, value_enum)]
         fill: Option<FillArg>,
         /// Sample order under the budget: centre-first, stratified or pooled (overrides the preset's).

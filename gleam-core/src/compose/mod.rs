@@ -21,7 +21,8 @@
 //! * [`fast::FastComposer`]: the same estimator, engineered: seam-aware
 //!   splatting, f64 accumulation, hole filling in time linear in the
 //!   texels by a pyramid of nearest seeds (pulled up, pushed down:
-//!   [`FillMode`]).
+//!   [`FillMode`]), or by the reference's rule exactly through buckets of
+//!   samples ([`FillMode::Exact`], `nearest`).
 
 pub mod fast;
 mod nearest;
