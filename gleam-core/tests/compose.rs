@@ -575,6 +575,13 @@ fn exact_fill_is_the_reference_search() {
                 footprint_sr: 1e-4 * (1.0 + 9.0 * rng.uniform() as f32),
                 ..sample(d, Vec3::new(1.0 + s.len() as f32, rng.uniform() as f32, 2.0))
             });
+            if kind == 2 && s.len() % 7 == 0 {
+                // A weight that underflows to 0 in f32 (a subnormal score,
+                // a huge footprint): alone it gives 0, as in the reference.
+                let last = s.len() - 1;
+                s[last].reliability = 1e-40;
+                s[last].footprint_sr = 1e3;
+            }
             if kind == 2 && s.len() % 5 == 0 {
                 // The same direction again, another value: a tie.
                 let last = s[s.len() - 1];
@@ -598,7 +605,7 @@ fn exact_fill_is_the_reference_search() {
                     sum += x.radiance.as_dvec3().extend(1.0) * f64::from(x.reliability * sharpness_weight(x, res, &p));
                 }
             }
-            let want = (sum.truncate() / sum.w).as_vec3();
+            let want = if sum.w > 0.0 { (sum.truncate() / sum.w).as_vec3() } else { Vec3::ZERO };
             assert_eq!(f.cubemap.texels[k], want, "res {res}, {n} samples, kind {kind}, texel {k}: not the nearest samples' value");
             checked += 1;
         }

@@ -20,16 +20,32 @@
 //! 3. Each texel to fill takes the reference's rule over the candidates,
 //!    in input order (so ties are summed in the reference's order).
 //!
+//! Both searches look first at a block of leaves around `C`: each face's
+//! grid of leaves has a border of [`PAD`] leaves holding the samples of the
+//! next faces that project onto its plane there, so a block reaches across
+//! edges. Each leaf knows its *clearance* in the blocks of 3x3, 5x5 and
+//! 7x7 leaves: the angle from `q` to the nearest great circle bounding the
+//! block. A sample nearer `q` than that lies in the block, so when the
+//! nearest sample found there is within the 3x3 clearance, or `a + 2
+//! rho_C` within a block's clearance, the block alone is searched; else the
+//! quadtree. Its cost, measured: docs/results.md.
+//!
 //! Angles are compared as cosines, with `cos(a + b) = cos a cos b - sin a
 //! sin b` (no inverse trigonometry), each bound widened by [`SLACK`] so
 //! that f32 rounding can only add candidates, never drop one.
 
 use super::place;
 use crate::cubemap::Face;
-use glam::{DVec3, DVec4, Vec3};
+use glam::{DVec3, DVec4, Vec3, Vec4};
 
 /// Leaf buckets are this many texels on a side.
 const LEAF: usize = 4;
+
+/// Leaves of border around each face's grid of leaves: the samples of the
+/// neighbouring faces within `PAD` leaves of the edge, projected onto this
+/// face's plane, so that a block of up to `(2 PAD + 1)²` leaves around any
+/// leaf is whole, across the edges too.
+const PAD: usize = 3;
 
 /// Added to every bound (in cosine, about radians here), far above f32
 /// rounding of unit dot products (~1e-7), far below a texel (~1e-2).
@@ -69,23 +85,33 @@ pub(crate) struct NearestFill {
     /// Levels from the leaves (index 0) up to one bucket a face.
     levels: Vec<Level>,
     /// Per leaf, `cos` of its clearance in the blocks of `(2 n + 1)²`
-    /// leaves around it on its face (`n` = 1 to 3; clipped at the face's
-    /// edges): the angle from the leaf's centre to the nearest point
+    /// padded leaves around it (`n` = 1 to 3, reaching across the face's
+    /// edges into the border): the angle from the leaf's centre to the nearest point
     /// outside the block, less [`SLACK`]. A sample within that angle of the
     /// centre lies in the block, so the block alone is searched.
     clearance: [Vec<f32>; 3],
     /// The samples to fill from, in input order.
     pub srcs: Vec<Src>,
-    /// Sample indices grouped by leaf (ascending within a leaf).
+    /// Sample indices grouped by padded leaf (ascending within a leaf): the
+    /// face's grid of leaves with a border of [`PAD`] leaves, index
+    /// `(face * E + j) * E + i`, `E = leaves + 2 PAD`. A sample is in its
+    /// own face's leaf and, near an edge, in the border of each other face
+    /// whose plane it projects onto within the border.
     by_leaf: Vec<u32>,
-    /// Start of each leaf's indices in `by_leaf` (one more entry at the end).
+    /// Start of each padded leaf's indices in `by_leaf` (one more entry at
+    /// the end).
     leaf_start: Vec<u32>,
-    /// Scratch: the leaf of each sample.
-    leaf_of: Vec<u32>,
+    /// Scratch: `(padded leaf, sample)` of each entry of `by_leaf`.
+    leaf_of: Vec<(u32, u32)>,
+    /// Centre, `s` and `t` axes of each face's plane (`Face::point(s, t) =
+    /// n + s u + t v`).
+    axes: [(Vec3, Vec3, Vec3); 6],
     /// Scratch: the search's stack of `(level, bucket)`.
     stack: Vec<(u32, u32)>,
     /// Scratch: the candidates of one leaf.
     cand: Vec<u32>,
+    /// Scratch: their directions, four at a time (`x`, `y`, `z` lanes).
+    lanes: Vec<[Vec4; 3]>,
 }
 
 /// `cos(a + b)` from `(cos a, sin a)` and `(cos b, sin b)`, or `None` when
@@ -136,6 +162,48 @@ impl Level {
     }
 }
 
+/// The padded index of leaf `k` (`(face * res + j) * res + i`, `res`
+/// leaves a side).
+#[inline]
+fn padded(k: usize, lr: usize) -> usize {
+    let e = lr + 2 * PAD;
+    let (f, j, i) = (k / (lr * lr), k / lr % lr, k % lr);
+    (f * e + j + PAD) * e + i + PAD
+}
+
+/// The texel position (on a face of `res` texels, extended past its edges)
+/// where padded column (or row) `e` of `lr` leaves begins: the face's own
+/// leaves, then whole leaves of border on each side.
+fn padded_bound(e: usize, lr: usize, res: usize) -> i64 {
+    let (e, pad, lr, leaf, res) = (e as i64, PAD as i64, lr as i64, LEAF as i64, res as i64);
+    // Before the face and on it, whole leaves from its first texel; past
+    // it, whole leaves from its last edge (the face's own last leaf may be
+    // partial).
+    if e < pad + lr {
+        (e - pad) * leaf
+    } else {
+        res + (e - pad - lr) * leaf
+    }
+}
+
+/// The padded column (or row) holding texel position `x`, if within the
+/// border (`band` texels past the edges).
+#[inline]
+fn padded_index(x: f32, lr: usize, res: usize, band: f32) -> Option<usize> {
+    let r = res as f32;
+    if !(x >= -band && x < r + band) {
+        return None;
+    }
+    let e = if x < 0.0 {
+        PAD - ((-x) / LEAF as f32).ceil().max(1.0) as usize
+    } else if x < r {
+        (x as usize).min(res - 1) / LEAF + PAD
+    } else {
+        PAD + lr + ((x - r) / LEAF as f32) as usize
+    };
+    (e < lr + 2 * PAD).then_some(e)
+}
+
 fn angle(a: DVec3, b: DVec3) -> f64 {
     a.cross(b).length().atan2(a.dot(b))
 }
@@ -183,15 +251,19 @@ impl NearestFill {
             let p = |u: f64| if s { f.point(c as f32, u as f32) } else { f.point(u as f32, c as f32) }.as_dvec3();
             p(-1.0).cross(p(1.0)).normalize()
         };
+        for f in Face::ALL {
+            let c = f.point(0.0, 0.0);
+            self.axes[f as usize] = (c, f.point(1.0, 0.0) - c, f.point(0.0, 1.0) - c);
+        }
         for (n, table) in [1usize, 2, 3].into_iter().zip(self.clearance.iter_mut()) {
             table.clear();
-            let coord = |t: usize| 2.0 * ((t * LEAF).min(res) as f64) / res as f64 - 1.0;
+            let coord = |e: usize| 2.0 * padded_bound(e, lr, res) as f64 / res as f64 - 1.0;
             for f in Face::ALL {
                 for lj in 0..lr {
                     for li in 0..lr {
                         let q = self.levels[0].centre[(f as usize * lr + lj) * lr + li].as_dvec3();
-                        let (s0, s1) = (coord(li.saturating_sub(n)), coord((li + n + 1).min(lr)));
-                        let (t0, t1) = (coord(lj.saturating_sub(n)), coord((lj + n + 1).min(lr)));
+                        let (s0, s1) = (coord(li + PAD - n), coord(li + PAD + n + 1));
+                        let (t0, t1) = (coord(lj + PAD - n), coord(lj + PAD + n + 1));
                         let mut clear = f64::INFINITY;
                         for (is_s, c) in [(true, s0), (true, s1), (false, t0), (false, t1)] {
                             clear = clear.min(q.dot(plane(f, is_s, c)).abs().clamp(0.0, 1.0).asin());
@@ -204,17 +276,18 @@ impl NearestFill {
         self.res = res;
     }
 
-    /// Appends the samples of the block of `(2 n + 1)²` leaves around `leaf`
-    /// on its face (clipped at the face's edges) with `q · s >= min_cos`
+    /// Appends the samples of the block of `(2 n + 1)²` padded leaves around
+    /// `leaf` (`n <= PAD`) with `q · s >= min_cos`
     /// to [`Self::cand`], or, with `min_cos` `None`, returns their largest
     /// `q · s` (−2 for none).
     fn scan_block(&mut self, leaf: usize, n: usize, q: Vec3, min_cos: Option<f32>) -> f32 {
         let lr = self.levels[0].res;
+        let e = lr + 2 * PAD;
         let (f, lj, li) = (leaf / (lr * lr), leaf / lr % lr, leaf % lr);
         let mut best = -2.0f32;
-        for j in lj.saturating_sub(n)..(lj + n + 1).min(lr) {
-            let row = (f * lr + j) * lr;
-            let (a, z) = (self.leaf_start[row + li.saturating_sub(n)] as usize, self.leaf_start[row + (li + n + 1).min(lr)] as usize);
+        for j in lj + PAD - n..=lj + PAD + n {
+            let row = (f * e + j) * e;
+            let (a, z) = (self.leaf_start[row + li + PAD - n] as usize, self.leaf_start[row + li + PAD + n + 1] as usize);
             for &idx in &self.by_leaf[a..z] {
                 let c = q.dot(self.srcs[idx as usize].dir);
                 match min_cos {
@@ -237,43 +310,64 @@ impl NearestFill {
         let Some(leaves) = self.levels.first() else { return };
         let lr = leaves.res;
         let n_leaf = 6 * lr * lr;
-        // Group the samples by leaf (a stable counting sort).
+        // Group the samples by padded leaf (a stable counting sort).
+        let e = lr + 2 * PAD;
+        let n_pad = 6 * e * e;
+        let band = (PAD * LEAF) as f32;
         self.leaf_of.clear();
-        for s in &self.srcs {
-            let leaf = match place(s.dir, res) {
-                Some(p) => {
-                    let i = (p.px.max(0.0) as usize).min(res - 1) / LEAF;
-                    let j = (p.py.max(0.0) as usize).min(res - 1) / LEAF;
-                    ((p.face as usize * lr + j) * lr + i) as u32
+        for (idx, s) in self.srcs.iter().enumerate() {
+            let Some(p) = place(s.dir, res) else { continue };
+            let own = p.face as usize;
+            let i = (p.px.max(0.0) as usize).min(res - 1) / LEAF + PAD;
+            let j = (p.py.max(0.0) as usize).min(res - 1) / LEAF + PAD;
+            self.leaf_of.push((((own * e + j) * e + i) as u32, idx as u32));
+            for (f, &(c, u, v)) in self.axes.iter().enumerate() {
+                let w = s.dir.dot(c);
+                if f == own || w <= 0.0 {
+                    continue;
                 }
-                None => u32::MAX,
-            };
-            self.leaf_of.push(leaf);
-        }
-        self.leaf_start.clear();
-        self.leaf_start.resize(n_leaf + 1, 0);
-        for &l in &self.leaf_of {
-            if l != u32::MAX {
-                self.leaf_start[l as usize + 1] += 1;
+                // Texel position on face f's plane.
+                let x = (s.dir.dot(u) / w + 1.0) * 0.5 * res as f32;
+                let y = (s.dir.dot(v) / w + 1.0) * 0.5 * res as f32;
+                if let (Some(mut i), Some(mut j)) = (padded_index(x, lr, res, band), padded_index(y, lr, res, band)) {
+                    let inside = PAD..PAD + lr;
+                    if inside.contains(&i) && inside.contains(&j) {
+                        // On face f's edge (up to rounding): the border
+                        // leaf just across that edge, which holds it too.
+                        let r = res as f32;
+                        let (dx, dy) = (x.min(r - x), y.min(r - y));
+                        let across = |t: f32| if t < 0.5 * r { PAD - 1 } else { PAD + lr };
+                        if dx <= dy {
+                            i = across(x);
+                        } else {
+                            j = across(y);
+                        }
+                    }
+                    self.leaf_of.push((((f * e + j) * e + i) as u32, idx as u32));
+                }
             }
         }
-        for k in 0..n_leaf {
+        self.leaf_start.clear();
+        self.leaf_start.resize(n_pad + 1, 0);
+        for &(l, _) in &self.leaf_of {
+            self.leaf_start[l as usize + 1] += 1;
+        }
+        for k in 0..n_pad {
             self.leaf_start[k + 1] += self.leaf_start[k];
         }
         self.by_leaf.clear();
-        self.by_leaf.resize(self.leaf_start[n_leaf] as usize, 0);
+        self.by_leaf.resize(self.leaf_of.len(), 0);
         {
-            let mut at: Vec<u32> = self.leaf_start[..n_leaf].to_vec();
-            for (idx, &l) in self.leaf_of.iter().enumerate() {
-                if l != u32::MAX {
-                    self.by_leaf[at[l as usize] as usize] = idx as u32;
-                    at[l as usize] += 1;
-                }
+            let mut at: Vec<u32> = self.leaf_start[..n_pad].to_vec();
+            for &(l, idx) in &self.leaf_of {
+                self.by_leaf[at[l as usize] as usize] = idx;
+                at[l as usize] += 1;
             }
         }
         // Counts up the levels.
         for (k, c) in self.levels[0].count.iter_mut().enumerate() {
-            *c = self.leaf_start[k + 1] - self.leaf_start[k];
+            let p = padded(k, lr);
+            *c = self.leaf_start[p + 1] - self.leaf_start[p];
         }
         for l in 1..self.levels.len() {
             let (lo, hi) = self.levels.split_at_mut(l);
@@ -295,6 +389,30 @@ impl NearestFill {
                 continue;
             }
             self.candidates(leaf);
+            // The candidates' directions four at a time (lanes past the
+            // last candidate score -inf), so that each texel's scores are
+            // one vector expression: lane by lane the same sum of products,
+            // in the same order, as `Vec3::dot`.
+            self.lanes.clear();
+            for chunk in self.cand.chunks(4) {
+                let mut x = [[0.0f32; 4]; 3];
+                for (l, &c) in chunk.iter().enumerate() {
+                    let d = self.srcs[c as usize].dir;
+                    (x[0][l], x[1][l], x[2][l]) = (d.x, d.y, d.z);
+                }
+                self.lanes.push([Vec4::from_array(x[0]), Vec4::from_array(x[1]), Vec4::from_array(x[2])]);
+            }
+            let used = Vec4::select(
+                glam::BVec4A::new(
+                    true,
+                    self.cand.len() % 4 != 1,
+                    self.cand.len() % 4 == 0 || self.cand.len() % 4 == 3,
+                    self.cand.len() % 4 == 0,
+                ),
+                Vec4::ZERO,
+                Vec4::NEG_INFINITY,
+            );
+            let last = self.lanes.len().saturating_sub(1);
             for j in j0..j1 {
                 for i in i0..i1 {
                     let k = base + j * res + i;
@@ -302,20 +420,54 @@ impl NearestFill {
                         continue;
                     }
                     let d = dirs[k];
-                    let mut best = f32::NEG_INFINITY;
-                    let mut sum = DVec4::ZERO;
-                    for &c in &self.cand {
-                        let s = &self.srcs[c as usize];
-                        let dot = d.dot(s.dir);
-                        if dot >= best {
-                            if dot > best {
-                                best = dot;
-                                sum = DVec4::ZERO;
-                            }
-                            sum += s.radiance.as_dvec3().extend(1.0) * f64::from(s.w);
+                    let (dx, dy, dz) = (Vec4::splat(d.x), Vec4::splat(d.y), Vec4::splat(d.z));
+                    let score = |n: usize, [x, y, z]: [Vec4; 3]| {
+                        let v = dx * x + dy * y + dz * z;
+                        if n == last {
+                            v + used
+                        } else {
+                            v
                         }
+                    };
+                    let mut top = Vec4::NEG_INFINITY;
+                    for (n, &l) in self.lanes.iter().enumerate() {
+                        top = top.max(score(n, l));
                     }
-                    texels[k] = if sum.w > 0.0 { (sum.truncate() / sum.w).as_vec3() } else { Vec3::ZERO };
+                    let best = top.max_element();
+                    // The samples with that score, in input order.
+                    let (mut ties, mut first) = (0u32, usize::MAX);
+                    for (n, &l) in self.lanes.iter().enumerate() {
+                        let m = score(n, l).cmpeq(Vec4::splat(best)).bitmask();
+                        if m != 0 && ties == 0 {
+                            first = 4 * n + m.trailing_zeros() as usize;
+                        }
+                        ties += m.count_ones();
+                    }
+                    // One nearest sample: the reference's `(u w) / w` in f64
+                    // is `u` exactly when `w > 0` (the product of two f32 is
+                    // exact in f64, and so is the quotient back), so it is
+                    // taken as is. (A weight that underflowed to 0 gives 0,
+                    // as in the reference, by the general case.)
+                    texels[k] = match ties {
+                        0 => Vec3::ZERO,
+                        1 if self.srcs[self.cand[first] as usize].w > 0.0 => self.srcs[self.cand[first] as usize].radiance,
+                        _ => {
+                            let mut sum = DVec4::ZERO;
+                            for (n, &l) in self.lanes.iter().enumerate() {
+                                let mut m = score(n, l).cmpeq(Vec4::splat(best)).bitmask();
+                                while m != 0 {
+                                    let s = &self.srcs[self.cand[4 * n + m.trailing_zeros() as usize] as usize];
+                                    sum += s.radiance.as_dvec3().extend(1.0) * f64::from(s.w);
+                                    m &= m - 1;
+                                }
+                            }
+                            if sum.w > 0.0 {
+                                (sum.truncate() / sum.w).as_vec3()
+                            } else {
+                                Vec3::ZERO
+                            }
+                        }
+                    };
                 }
             }
         }
@@ -324,6 +476,7 @@ impl NearestFill {
     /// The candidates of leaf `leaf` into [`Self::cand`], in input order.
     fn candidates(&mut self, leaf: usize) {
         self.cand.clear();
+        let lr = self.levels[0].res;
         let top = self.levels.len() - 1;
         let q = self.levels[0].centre[leaf];
         let rho_c = self.levels[0].radius[leaf];
@@ -352,7 +505,8 @@ impl NearestFill {
                     }
                 }
                 if l == 0 {
-                    let (a, z) = (self.leaf_start[b as usize] as usize, self.leaf_start[b as usize + 1] as usize);
+                    let p = padded(b as usize, lr);
+                    let (a, z) = (self.leaf_start[p] as usize, self.leaf_start[p + 1] as usize);
                     for &idx in &self.by_leaf[a..z] {
                         best = best.max(q.dot(self.srcs[idx as usize].dir));
                     }
@@ -403,7 +557,8 @@ impl NearestFill {
                 }
             }
             if l == 0 {
-                let (a, z) = (self.leaf_start[b as usize] as usize, self.leaf_start[b as usize + 1] as usize);
+                let p = padded(b as usize, lr);
+                let (a, z) = (self.leaf_start[p] as usize, self.leaf_start[p + 1] as usize);
                 for &idx in &self.by_leaf[a..z] {
                     if phi.is_none_or(|(c, _)| q.dot(self.srcs[idx as usize].dir) >= c - SLACK) {
                         self.cand.push(idx);
