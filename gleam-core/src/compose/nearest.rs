@@ -31,8 +31,9 @@
 //! quadtree. Its cost, measured: docs/results.md.
 //!
 //! Angles are compared as cosines, with `cos(a + b) = cos a cos b - sin a
-//! sin b` (no inverse trigonometry), each bound widened by [`SLACK`] so
-//! that f32 rounding can only add candidates, never drop one.
+//! sin b` (no inverse trigonometry), each bound widened by [`SLACK`] and
+//! each clearance narrowed by [`CLEAR_SLACK`], so that f32 rounding can only
+//! add candidates or searches, never drop a candidate.
 
 use super::place;
 use crate::cubemap::Face;
@@ -50,6 +51,12 @@ const PAD: usize = 3;
 /// Added to every bound (in cosine, about radians here), far above f32
 /// rounding of unit dot products (~1e-7), far below a texel (~1e-2).
 const SLACK: f32 = 1e-5;
+
+/// Taken off every clearance, radians: with the cosines of small angles
+/// computed in f32 (a cosine's rounding is an angle's error of about
+/// `1e-7 / sin`), the clearance must hold with room to spare; 1e-4 rad is
+/// 0.006 texels at faces of 128.
+const CLEAR_SLACK: f64 = 1e-4;
 
 /// One level of buckets: `res` buckets on a face's side.
 #[derive(Debug, Clone, Default)]
@@ -86,8 +93,8 @@ pub(crate) struct NearestFill {
     levels: Vec<Level>,
     /// Per leaf, `cos` of its clearance in the blocks of `(2 n + 1)²`
     /// padded leaves around it (`n` = 1 to 3, reaching across the face's
-    /// edges into the border): the angle from the leaf's centre to the nearest point
-    /// outside the block, less [`SLACK`]. A sample within that angle of the
+    /// edges into the border): the angle from the leaf's centre to the
+    /// nearest point outside the block, less [`CLEAR_SLACK`]. A sample within that angle of the
     /// centre lies in the block, so the block alone is searched.
     clearance: [Vec<f32>; 3],
     /// The samples to fill from, in input order.
@@ -268,7 +275,7 @@ impl NearestFill {
                         for (is_s, c) in [(true, s0), (true, s1), (false, t0), (false, t1)] {
                             clear = clear.min(q.dot(plane(f, is_s, c)).abs().clamp(0.0, 1.0).asin());
                         }
-                        table.push(((clear - f64::from(SLACK)).max(0.0)).cos() as f32);
+                        table.push(((clear - CLEAR_SLACK).max(0.0)).cos() as f32);
                     }
                 }
             }
