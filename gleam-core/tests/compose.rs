@@ -552,7 +552,6 @@ fn exact_fill_is_the_reference_search() {
     // averaged with the weights `r s` in f64, in input order. Uniform and
     // clustered samples, a handful of them, samples on face edges and cube
     // corners, repeated directions (ties), odd resolutions (partial leaves).
-    use gleam_core::compose::sharpness_weight;
     use gleam_core::rng::Rng;
     let mut rng = Rng::new(5);
     let cases =
@@ -592,24 +591,48 @@ fn exact_fill_is_the_reference_search() {
         let f = FastComposer::default().compose(&s, &p, &mut NoClock).expect("fast");
         let geo = CubeGeometry::new(res);
         for k in (0..geo.len()).filter(|&k| !f.reached[k]) {
-            let d = geo.dirs[k];
-            let mut best = f32::NEG_INFINITY;
-            let mut sum = gleam_core::glam::DVec4::ZERO;
-            for x in &s {
-                let c = d.dot(x.dir);
-                if c >= best {
-                    if c > best {
-                        best = c;
-                        sum = gleam_core::glam::DVec4::ZERO;
-                    }
-                    sum += x.radiance.as_dvec3().extend(1.0) * f64::from(x.reliability * sharpness_weight(x, res, &p));
-                }
-            }
-            let want = if sum.w > 0.0 { (sum.truncate() / sum.w).as_vec3() } else { Vec3::ZERO };
+            let want = nearest_rule(geo.dirs[k], &s, res, &p);
             assert_eq!(f.cubemap.texels[k], want, "res {res}, {n} samples, kind {kind}, texel {k}: not the nearest samples' value");
             checked += 1;
         }
     }
     println!("{checked} holes take exactly the value of a search over all samples");
     assert!(checked > 100_000, "only {checked} holes were checked");
+}
+
+/// The reference's fill rule for texel direction `d`, written again here:
+/// the largest `d · s` in f32, the samples with that score averaged with the
+/// weights `r s` in f64, in input order; 0 when their weights sum to 0.
+fn nearest_rule(d: Vec3, s: &[Sample], res: usize, p: &ComposeParams) -> Vec3 {
+    let mut best = f32::NEG_INFINITY;
+    let mut sum = gleam_core::glam::DVec4::ZERO;
+    for x in s {
+        let c = d.dot(x.dir);
+        if c >= best {
+            if c > best {
+                best = c;
+                sum = gleam_core::glam::DVec4::ZERO;
+            }
+            sum += x.radiance.as_dvec3().extend(1.0) * f64::from(x.reliability * gleam_core::compose::sharpness_weight(x, res, p));
+        }
+    }
+    if sum.w > 0.0 {
+        (sum.truncate() / sum.w).as_vec3()
+    } else {
+        Vec3::ZERO
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    #[test]
+    fn exact_fill_is_the_reference_search_for_any_samples(s in arb_samples(), res in 1usize..40, radius in 1.0f32..3.0) {
+        prop_assume!(!s.is_empty());
+        let p = ComposeParams { face_res: res, radius, sharpness: 2.0, fill: FillMode::Exact };
+        let f = FastComposer::default().compose(&s, &p, &mut NoClock).expect("compose");
+        let geo = CubeGeometry::new(res);
+        for k in (0..geo.len()).filter(|&k| !f.reached[k]) {
+            prop_assert_eq!(f.cubemap.texels[k], nearest_rule(geo.dirs[k], &s, res, &p), "texel {}", k);
+        }
+    }
 }
