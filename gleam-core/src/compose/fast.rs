@@ -58,7 +58,9 @@
 //!   the empty texels around it: lower log error on the shared maps than the
 //!   mean pull-push this replaced (docs/results.md). Cost: about `4/3` of the
 //!   texels, up to six dot products per empty texel above the finest level, plus
-//!   `(6 x 8²)²` at the top.
+//!   `(6 x 8²)²` at the top. ([`FillMode::Exact`] skips the pyramid and finds
+//!   exactly the reference's value through buckets of samples,
+//!   `super::nearest`: slower, docs/results.md.)
 
 use super::{
     check, check_params, floor_exact, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, FillMode, Placed,
