@@ -372,9 +372,8 @@ impl NearestFill {
             }
         }
         // Counts up the levels.
-        for (k, c) in self.levels[0].count.iter_mut().enumerate() {
-            let p = padded(k, lr);
-            *c = self.leaf_start[p + 1] - self.leaf_start[p];
+        for k in 0..n_leaf {
+            self.levels[0].count[k] = self.leaf_range(k as u32, lr).len() as u32;
         }
         for l in 1..self.levels.len() {
             let (lo, hi) = self.levels.split_at_mut(l);
@@ -409,16 +408,11 @@ impl NearestFill {
                 }
                 self.lanes.push([Vec4::from_array(x[0]), Vec4::from_array(x[1]), Vec4::from_array(x[2])]);
             }
-            let used = Vec4::select(
-                glam::BVec4A::new(
-                    true,
-                    self.cand.len() % 4 != 1,
-                    self.cand.len() % 4 == 0 || self.cand.len() % 4 == 3,
-                    self.cand.len() % 4 == 0,
-                ),
-                Vec4::ZERO,
-                Vec4::NEG_INFINITY,
-            );
+            // Lane `l` of the last chunk holds a candidate when `l < rem`
+            // (a whole chunk when `rem` is 0).
+            let rem = self.cand.len() % 4;
+            let held = |l: usize| rem == 0 || l < rem;
+            let used = Vec4::select(glam::BVec4A::new(held(0), held(1), held(2), held(3)), Vec4::ZERO, Vec4::NEG_INFINITY);
             let last = self.lanes.len().saturating_sub(1);
             for j in j0..j1 {
                 for i in i0..i1 {
@@ -480,6 +474,26 @@ impl NearestFill {
         }
     }
 
+    /// Whether bucket `b` of level `l` holds no sample within angle `a` of
+    /// `q` (`within` = `(cos a, sin a)`; `None`: no bound, so only an empty
+    /// bucket is out of reach): it is empty, or `angle(q, c_B) - rho_B > a`.
+    #[inline]
+    fn out_of_reach(&self, l: u32, b: u32, q: Vec3, within: Option<(f32, f32)>) -> bool {
+        let level = &self.levels[l as usize];
+        level.count[b as usize] == 0
+            || within
+                .and_then(|a| cos_sum(a, level.radius[b as usize]))
+                .is_some_and(|bound| q.dot(level.centre[b as usize]) < bound - SLACK)
+    }
+
+    /// The entries of [`Self::by_leaf`] of leaf `b` (unpadded index, `lr`
+    /// leaves a side).
+    #[inline]
+    fn leaf_range(&self, b: u32, lr: usize) -> std::ops::Range<usize> {
+        let p = padded(b as usize, lr);
+        self.leaf_start[p] as usize..self.leaf_start[p + 1] as usize
+    }
+
     /// The candidates of leaf `leaf` into [`Self::cand`], in input order.
     fn candidates(&mut self, leaf: usize) {
         self.cand.clear();
@@ -500,25 +514,16 @@ impl NearestFill {
             order.sort_by(|a, b| a.0.total_cmp(&b.0));
             self.stack.extend(order.iter().map(|&(_, b)| (top as u32, b)));
             while let Some((l, b)) = self.stack.pop() {
-                let level = &self.levels[l as usize];
-                if level.count[b as usize] == 0 {
+                if self.out_of_reach(l, b, q, (best > -2.0).then(|| with_sin(best))) {
                     continue;
                 }
-                if best > -2.0 {
-                    if let Some(bound) = cos_sum(with_sin(best), level.radius[b as usize]) {
-                        if q.dot(level.centre[b as usize]) < bound - SLACK {
-                            continue;
-                        }
-                    }
-                }
                 if l == 0 {
-                    let p = padded(b as usize, lr);
-                    let (a, z) = (self.leaf_start[p] as usize, self.leaf_start[p + 1] as usize);
-                    for &idx in &self.by_leaf[a..z] {
+                    for &idx in &self.by_leaf[self.leaf_range(b, lr)] {
                         best = best.max(q.dot(self.srcs[idx as usize].dir));
                     }
                     continue;
                 }
+                let level = &self.levels[l as usize];
                 let fine = &self.levels[l as usize - 1];
                 let mut kids = [(f32::NEG_INFINITY, u32::MAX); 4];
                 let mut nk = 0;
@@ -552,28 +557,18 @@ impl NearestFill {
         self.stack.clear();
         self.stack.extend((0..6u32).map(|b| (top as u32, b)));
         while let Some((l, b)) = self.stack.pop() {
-            let level = &self.levels[l as usize];
-            if level.count[b as usize] == 0 {
+            if self.out_of_reach(l, b, q, phi) {
                 continue;
             }
-            if let Some(phi) = phi {
-                if let Some(bound) = cos_sum(phi, level.radius[b as usize]) {
-                    if q.dot(level.centre[b as usize]) < bound - SLACK {
-                        continue;
-                    }
-                }
-            }
             if l == 0 {
-                let p = padded(b as usize, lr);
-                let (a, z) = (self.leaf_start[p] as usize, self.leaf_start[p + 1] as usize);
-                for &idx in &self.by_leaf[a..z] {
+                for &idx in &self.by_leaf[self.leaf_range(b, lr)] {
                     if phi.is_none_or(|(c, _)| q.dot(self.srcs[idx as usize].dir) >= c - SLACK) {
                         self.cand.push(idx);
                     }
                 }
                 continue;
             }
-            for kb in level.children[b as usize] {
+            for kb in self.levels[l as usize].children[b as usize] {
                 if kb != u32::MAX {
                     self.stack.push((l - 1, kb));
                 }
