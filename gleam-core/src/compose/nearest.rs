@@ -378,11 +378,8 @@ impl NearestFill {
         for l in 1..self.levels.len() {
             let (lo, hi) = self.levels.split_at_mut(l);
             let (fine, coarse) = (&lo[l - 1], &mut hi[0]);
-            coarse.count.iter_mut().for_each(|c| *c = 0);
-            let (fr, cr) = (fine.res, coarse.res);
-            for (k, &c) in fine.count.iter().enumerate() {
-                let (f, j, i) = (k / (fr * fr), k / fr % fr, k % fr);
-                coarse.count[(f * cr + j / 2) * cr + i / 2] += c;
+            for (c, kids) in coarse.count.iter_mut().zip(&coarse.children) {
+                *c = kids.iter().filter(|&&k| k != u32::MAX).map(|&k| fine.count[k as usize]).sum();
             }
         }
         // Each leaf with texels to fill.
