@@ -9,6 +9,10 @@
 //! that grid cannot do. [`plain_unwrap_offset`] measures what that is worth:
 //! the same unwrap on a grid offset by a fraction of a cell, resampled onto
 //! the comparison grid by exact area averaging (docs/results.md).
+//! [`plain_unwrap_footprint`] measures what binning each pixel whole, by its
+//! centre, is worth: on the same grid, each pixel's value spread over the
+//! cells its footprint covers, as any estimate that lets a sample stand for
+//! the light of its footprint does.
 
 use crate::geom::{dir_to_equirect, equirect_to_dir, intersect_sphere, reflect64};
 use crate::sampling::probe_bounds;
@@ -28,7 +32,8 @@ pub struct PlainCells {
     /// Sum of the pixels' linear radiance per cell (f64: a cell may hold
     /// thousands).
     pub sum: Vec<DVec3>,
-    /// Pixels per cell.
+    /// Pixels per cell ([`plain_cells`]; rays per cell where pixels are
+    /// binned by footprint).
     pub count: Vec<u32>,
 }
 
@@ -37,14 +42,24 @@ pub struct PlainCells {
 /// comparison cell of its reflected direction.
 #[must_use]
 pub fn plain_cells(views: &[(&RgbImage, &ViewMeta)], width: usize) -> PlainCells {
-    plain_cells_offset(views, width, 0.0)
+    bin_cells(views, width, 0.0, 1)
 }
 
-/// As [`plain_cells`], on a grid offset by `offset` cells in `u`: cell `c`
-/// of a row holds the directions with `u W + offset` in `[c, c + 1)`
-/// (modulo `W`), so it spans `u W` in `[c - offset, c + 1 - offset)`.
-/// `offset` must be in `[0, 1)`; 0 is the comparison grid.
-fn plain_cells_offset(views: &[(&RgbImage, &ViewMeta)], width: usize, offset: f32) -> PlainCells {
+/// Bins every valid ball pixel of every view (as [`plain_cells`]) on a grid
+/// offset by `offset` cells in `u`, by `rays x rays` rays a pixel.
+///
+/// Grid: cell `c` of a row holds the directions with `u W + offset` in
+/// `[c, c + 1)` (modulo `W`), so it spans `u W` in `[c - offset, c + 1 -
+/// offset)`. `offset` must be in `[0, 1)`; 0 is the comparison grid.
+///
+/// Rays: ray `(s, t)` of pixel `(i, j)` goes through `(i + (s + 1/2) / n,
+/// j + (t + 1/2) / n)`, `n = rays`, the points [`crate::capture`] averages;
+/// each adds the pixel's value once to the cell of its direction (reflected
+/// off the ball, or its own where it passes the ball's rim), so a cell's
+/// mean weighs each pixel by how much of its footprint the cell holds.
+/// `rays = 1` is the pixel's centre alone. A pixel counts when its centre's
+/// ray meets the ball, whatever `rays`.
+fn bin_cells(views: &[(&RgbImage, &ViewMeta)], width: usize, offset: f32, rays: usize) -> PlainCells {
     let height = (width / 2).max(1);
     let mut sum = vec![DVec3::ZERO; width * height];
     let mut count = vec![0u32; width * height];
@@ -64,13 +79,30 @@ fn plain_cells_offset(views: &[(&RgbImage, &ViewMeta)], width: usize, offset: f3
                 if !p.is_finite() || p.min_element() < 0.0 {
                     continue;
                 }
-                let r = reflect64(d, hit.normal).normalize().as_vec3();
-                let (u, v) = dir_to_equirect(r);
-                // u = 1 is the seam, u = 0: it wraps to cell 0.
-                let ci = ((u * width as f32 + offset) as usize) % width;
-                let cj = ((v * height as f32) as usize).min(height - 1);
-                sum[cj * width + ci] += p.as_dvec3();
-                count[cj * width + ci] += 1;
+                let mut add = |r: Vec3| {
+                    let (u, v) = dir_to_equirect(r);
+                    // u = 1 is the seam, u = 0: it wraps to cell 0.
+                    let ci = ((u * width as f32 + offset) as usize) % width;
+                    let cj = ((v * height as f32) as usize).min(height - 1);
+                    sum[cj * width + ci] += p.as_dvec3();
+                    count[cj * width + ci] += 1;
+                };
+                if rays == 1 {
+                    add(reflect64(d, hit.normal).normalize().as_vec3());
+                    continue;
+                }
+                for t in 0..rays {
+                    for s in 0..rays {
+                        let x = i as f64 + (s as f64 + 0.5) / rays as f64;
+                        let y = j as f64 + (t as f64 + 0.5) / rays as f64;
+                        let d = meta.ray_world(x, y);
+                        let r = match intersect_sphere(meta.translation, d, meta.probe_center, meta.probe_radius) {
+                            Some(hit) => reflect64(d, hit.normal).normalize(),
+                            None => d,
+                        };
+                        add(r.as_vec3());
+                    }
+                }
             }
         }
     }
@@ -113,7 +145,7 @@ pub fn plain_unwrap_offset(views: &[(&RgbImage, &ViewMeta)], width: usize, offse
     if width < 2 {
         return Err(OffsetError::Width(width));
     }
-    let binned = plain_cells_offset(views, width, offset).into_map();
+    let binned = bin_cells(views, width, offset, 1).into_map();
     let mut out = binned.clone();
     for j in 0..binned.height {
         let row = &binned.pixels[j * width..(j + 1) * width];
@@ -122,6 +154,35 @@ pub fn plain_unwrap_offset(views: &[(&RgbImage, &ViewMeta)], width: usize, offse
         }
     }
     Ok(out)
+}
+
+/// Why [`plain_unwrap_footprint`] refused.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum FootprintError {
+    /// Rays a pixel side is not in `1..=MAX_FOOTPRINT_RAYS`.
+    #[error("{0} rays a pixel side is not in 1 to {MAX_FOOTPRINT_RAYS}")]
+    Rays(u32),
+}
+
+/// The most rays a pixel side [`plain_unwrap_footprint`] takes.
+pub const MAX_FOOTPRINT_RAYS: u32 = 16;
+
+/// The plain unwrap with each pixel spread over its footprint instead of
+/// binned whole by its centre: pixel `p` adds its value to comparison cell
+/// `C` with weight `k_C(p) / n²`, `k_C(p)` of its `n x n` rays (`n = rays`,
+/// at the points [`crate::capture`] averages) pointing into `C`, and
+///
+/// `out[C] = sum_p k_C(p) L_p / sum_p k_C(p)`,
+///
+/// empty cells filled from the nearest as in [`plain_unwrap`]. Each pixel's
+/// value is the mean of the light over its footprint, so this is the
+/// footprint-faithful use of the same data on the same grid; `rays = 1` is
+/// [`plain_unwrap`].
+pub fn plain_unwrap_footprint(views: &[(&RgbImage, &ViewMeta)], width: usize, rays: u32) -> Result<EquirectMap, FootprintError> {
+    if !(1..=MAX_FOOTPRINT_RAYS).contains(&rays) {
+        return Err(FootprintError::Rays(rays));
+    }
+    Ok(bin_cells(views, width, 0.0, rays as usize).into_map())
 }
 
 impl PlainCells {

@@ -1,8 +1,9 @@
-//! The plain unwrap, on the comparison grid and on an offset grid.
+//! The plain unwrap, on the comparison grid, on an offset grid and binned by
+//! footprint.
 
 mod common;
 
-use gleam_core::baseline::{plain_unwrap, plain_unwrap_offset, OffsetError};
+use gleam_core::baseline::{plain_unwrap, plain_unwrap_footprint, plain_unwrap_offset, FootprintError, OffsetError, MAX_FOOTPRINT_RAYS};
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::geom::dir_to_equirect;
 use gleam_core::glam::{DVec3, Vec3};
@@ -105,5 +106,58 @@ fn the_offset_grid_wraps_at_the_seam() {
         assert!((0.1..=0.4).contains(&first), "row {j}: comparison cell 0 holds {first}, not about 1/4");
         let second = map.pixels[j * w + 1].x;
         assert!(second < 0.05, "row {j}: comparison cell 1 holds {second}");
+    }
+}
+
+#[test]
+fn footprint_binning_of_a_constant_environment_is_constant() {
+    let c = Vec3::new(0.5, 1.0, 2.0);
+    let v = views_of(&EquirectMap::filled(64, 32, c));
+    for rays in [1, 2, 4] {
+        let map = plain_unwrap_footprint(&pairs(&v), 16, rays).expect("rays in range");
+        for p in &map.pixels {
+            assert_vec_close!(*p, c, 1e-5);
+        }
+    }
+}
+
+#[test]
+fn one_ray_a_pixel_is_the_plain_unwrap() {
+    let env = EquirectMap::from_fn(128, 64, |d| Vec3::new(d.x.max(0.0), d.y * d.y, 1.0 + d.z));
+    let v = views_of(&env);
+    let a = plain_unwrap(&pairs(&v), 32);
+    let b = plain_unwrap_footprint(&pairs(&v), 32, 1).expect("rays in range");
+    assert_eq!(a.pixels, b.pixels);
+}
+
+#[test]
+fn footprint_rays_out_of_range_are_refused() {
+    let v = views_of(&EquirectMap::filled(16, 8, Vec3::ONE));
+    for bad in [0, MAX_FOOTPRINT_RAYS + 1] {
+        assert_eq!(plain_unwrap_footprint(&pairs(&v), 16, bad).expect_err("refused"), FootprintError::Rays(bad));
+    }
+}
+
+/// Light only where `u < 1/2`: the edge is the border between comparison
+/// cells 7 and 8 of a row (of 16). A pixel centred just left of it holds
+/// light from its footprint's left part only; binned by its centre it goes
+/// whole into cell 7, binned by footprint its rays right of the edge take
+/// its light into cell 8. So cell 8 is brighter binned by footprint and cell
+/// 7 darker; with the rays taken at the pixel's centre alone (were the
+/// footprint's rays not traced) both would be equal.
+#[test]
+fn footprint_binning_spreads_a_pixel_over_the_cells_its_footprint_covers() {
+    let w = 16;
+    let env = EquirectMap::from_fn(512, 256, |d| Vec3::splat(if dir_to_equirect(d).0 < 0.5 { 1.0 } else { 0.0 }));
+    let v = views_of(&env);
+    let centre = plain_unwrap(&pairs(&v), w);
+    let spread = plain_unwrap_footprint(&pairs(&v), w, 4).expect("rays in range");
+    for j in 2..centre.height - 2 {
+        let (c7, c8) = (centre.pixels[j * w + 7].x, centre.pixels[j * w + 8].x);
+        let (s7, s8) = (spread.pixels[j * w + 7].x, spread.pixels[j * w + 8].x);
+        assert!(s8 > c8 + 1e-3, "row {j}: cell 8 holds {s8} binned by footprint, {c8} by centre");
+        assert!(s7 < c7 - 1e-3, "row {j}: cell 7 holds {s7} binned by footprint, {c7} by centre");
+        // Most of each cell's light stays its own.
+        assert!(s7 > 0.5 && s8 < 0.5, "row {j}: cells 7 and 8 hold {s7} and {s8}");
     }
 }

@@ -1,6 +1,6 @@
 //! Ground-truth evaluation of the estimator on synthetic views of real maps.
 
-use gleam_core::baseline::{plain_cells, plain_unwrap, plain_unwrap_offset};
+use gleam_core::baseline::{plain_cells, plain_unwrap, plain_unwrap_footprint, plain_unwrap_offset};
 use gleam_core::capture::{capture, CaptureOptions, PoseError};
 use gleam_core::compose::ComposerKind;
 use gleam_core::geom::luminance;
@@ -62,6 +62,10 @@ pub fn auto_exposure(env: &EquirectMap) -> f64 {
     }
 }
 
+/// Rays a pixel side on the ball in [`render_views`] (each pixel averages
+/// `SUPERSAMPLE²` rays over its footprint).
+pub const SUPERSAMPLE: u32 = 4;
+
 /// Renders `n` ring views of `env`.
 #[must_use]
 pub fn render_views(env: &EquirectMap, n: usize, kind: CaptureKind, pose_error: Option<PoseError>, seed: u64) -> Vec<LoadedView> {
@@ -70,7 +74,7 @@ pub fn render_views(env: &EquirectMap, n: usize, kind: CaptureKind, pose_error: 
         .enumerate()
         .map(|(k, vp)| {
             let opts = CaptureOptions {
-                supersample: 4,
+                supersample: SUPERSAMPLE,
                 ldr_exposure: match kind {
                     CaptureKind::Hdr => None,
                     CaptureKind::Ldr => Some(auto_exposure(env)),
@@ -85,10 +89,25 @@ pub fn render_views(env: &EquirectMap, n: usize, kind: CaptureKind, pose_error: 
         .collect()
 }
 
-/// Evaluates plain, each composer and, given `plain_offset`, the plain
-/// unwrap binned on a grid offset by that many cells and resampled onto the
-/// comparison grid ([`plain_unwrap_offset`], method `plain-offset`), on the
-/// same views, in that order.
+/// Which variants of the plain unwrap [`evaluate`] adds after the
+/// composers' rows (the plain unwrap itself always comes first).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PlainVariants {
+    /// Binned on a grid offset by this many cells (`plain-offset`): what
+    /// binning on the comparison grid is worth.
+    pub offset: Option<f32>,
+    /// Each pixel spread over its footprint (`plain-footprint`): what binning
+    /// each pixel whole by its centre is worth.
+    pub footprint: bool,
+}
+
+/// Evaluates plain, each composer, given `plain_offset` the plain unwrap
+/// binned on a grid offset by that many cells and resampled onto the
+/// comparison grid ([`plain_unwrap_offset`], method `plain-offset`) and,
+/// given `plain_footprint`, the plain unwrap with each pixel spread over its
+/// footprint ([`plain_unwrap_footprint`] with the capture's
+/// [`SUPERSAMPLE`] rays, method `plain-footprint`), on the same views, in
+/// that order.
 pub fn evaluate(
     map: &str,
     truth: &GroundTruth,
@@ -96,8 +115,9 @@ pub fn evaluate(
     capture: CaptureKind,
     policy: &Policy,
     composers: &[ComposerKind],
-    plain_offset: Option<f32>,
+    variants: PlainVariants,
 ) -> anyhow::Result<Vec<Row>> {
+    let PlainVariants { offset: plain_offset, footprint: plain_footprint } = variants;
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
     let plain = plain_unwrap(&pairs, truth.reduced.width);
     let footprint: usize = views
@@ -145,6 +165,18 @@ pub fn evaluate(
             views: views.len(),
             capture,
             method: "plain-offset".into(),
+            error: truth.evaluate_reduced(&est),
+            coverage: f32::NAN,
+            samples: footprint,
+        });
+    }
+    if plain_footprint {
+        let est = plain_unwrap_footprint(&pairs, truth.reduced.width, SUPERSAMPLE)?;
+        rows.push(Row {
+            map: map.to_string(),
+            views: views.len(),
+            capture,
+            method: "plain-footprint".into(),
             error: truth.evaluate_reduced(&est),
             coverage: f32::NAN,
             samples: footprint,

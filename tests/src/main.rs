@@ -8,7 +8,7 @@ use gleam_core::metrics::{GroundTruth, COMPARISON_WIDTH};
 use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
-use gleam_sim::eval::{evaluate, render_views, CaptureKind, Row};
+use gleam_sim::eval::{evaluate, render_views, CaptureKind, PlainVariants, Row};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
@@ -243,6 +243,10 @@ enum Command {
         /// comparison grid: what binning on the comparison grid itself is worth.
         #[arg(long, value_parser = parse_offset)]
         plain_offset: Option<f32>,
+        /// Also evaluate the plain unwrap with each pixel's value spread over the cells its footprint covers (by the
+        /// capture's rays) instead of binned whole by its centre.
+        #[arg(long)]
+        plain_footprint: bool,
         /// Comparison width (cells across; height is half; it must divide the maps' width): the resolution truth,
         /// estimate and plain unwrap are compared at.
         #[arg(long, default_value_t = COMPARISON_WIDTH, value_parser = parse_cmp_width)]
@@ -319,7 +323,7 @@ fn summary(rows: &[Row], views: &[usize]) -> String {
     );
     for &n in views {
         for kind in [CaptureKind::Hdr, CaptureKind::Ldr] {
-            for method in ["plain", "plain-offset", "reference", "fast"] {
+            for method in ["plain", "plain-offset", "plain-footprint", "reference", "fast"] {
                 let sel: Vec<&Row> = rows.iter().filter(|r| r.views == n && r.capture == kind && r.method == method).collect();
                 if sel.is_empty() {
                     continue;
@@ -580,6 +584,7 @@ fn main() -> Result<()> {
             fill,
             order,
             plain_offset,
+            plain_footprint,
             cmp_width,
             json,
         } => {
@@ -613,7 +618,8 @@ fn main() -> Result<()> {
                 for &n in &views {
                     for kind in [CaptureKind::Hdr, CaptureKind::Ldr] {
                         let v = render_views(&map, n, kind, None, 1);
-                        let r = evaluate(name, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast], plain_offset)?;
+                        let variants = PlainVariants { offset: plain_offset, footprint: plain_footprint };
+                        let r = evaluate(name, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast], variants)?;
                         eprint!(".");
                         rows.extend(r);
                     }
@@ -622,8 +628,8 @@ fn main() -> Result<()> {
             eprintln!();
             print!("{}", table(&rows));
             let mut worse = 0;
-            // Each configuration's rows: plain, reference, fast (and plain-offset).
-            let per = 3 + usize::from(plain_offset.is_some());
+            // Each configuration's rows: plain, reference, fast (then plain-offset and plain-footprint).
+            let per = 3 + usize::from(plain_offset.is_some()) + usize::from(plain_footprint);
             for chunk in rows.chunks(per) {
                 let (plain, fast) = (&chunk[0], &chunk[2]);
                 if fast.error.log_rmse > plain.error.log_rmse || fast.error.sh_max_rel > plain.error.sh_max_rel {
@@ -642,18 +648,17 @@ fn main() -> Result<()> {
             }
             let configs = rows.len() / per;
             println!("configurations where fast is worse than the plain unwrap: {worse} of {configs}");
-            if plain_offset.is_some() {
+            let variants = [(plain_offset.is_some(), "on the offset grid"), (plain_footprint, "binned by footprint")];
+            for (k, (_, what)) in variants.iter().filter(|v| v.0).enumerate() {
                 let (mut log, mut sh, mut any) = (0, 0, 0);
                 for chunk in rows.chunks(per) {
-                    let (fast, offset) = (&chunk[2], &chunk[3]);
-                    let (l, s) = (fast.error.log_rmse > offset.error.log_rmse, fast.error.sh_max_rel > offset.error.sh_max_rel);
+                    let (fast, variant) = (&chunk[2], &chunk[3 + k]);
+                    let (l, s) = (fast.error.log_rmse > variant.error.log_rmse, fast.error.sh_max_rel > variant.error.sh_max_rel);
                     log += usize::from(l);
                     sh += usize::from(s);
                     any += usize::from(l || s);
                 }
-                println!(
-                    "configurations where fast is worse than the plain unwrap on the offset grid: {any} of {configs} (log RMSE {log}, SH {sh})"
-                );
+                println!("configurations where fast is worse than the plain unwrap {what}: {any} of {configs} (log RMSE {log}, SH {sh})");
             }
             println!();
             print!("{}", summary(&rows, &views));
@@ -727,7 +732,7 @@ fn main() -> Result<()> {
                     let (truth, map) = load(&maps_dir, m)?;
                     for &nv in &views {
                         let v = render_views(&map, nv, CaptureKind::Hdr, *pe, 7);
-                        let r = evaluate(m, &truth, &v, CaptureKind::Hdr, &p, &[ComposerKind::Fast], None)?;
+                        let r = evaluate(m, &truth, &v, CaptureKind::Hdr, &p, &[ComposerKind::Fast], PlainVariants::default())?;
                         sl += f64::from(r[1].error.log_rmse);
                         ss += f64::from(r[1].error.sh_max_rel);
                         n += 1;
