@@ -68,6 +68,14 @@ pub enum FileError {
         /// Metadata height.
         meta_h: usize,
     },
+    /// An OpenEXR file has no channels gleam can read as colour.
+    #[error("{path}: no R, G and B channels (nor a Y channel) in any part of the file; it has {found}")]
+    ExrChannels {
+        /// The file.
+        path: PathBuf,
+        /// The channels it has, per part.
+        found: String,
+    },
     /// An environment map is not 2:1.
     #[error("{path}: an equirectangular map must be twice as wide as high, got {width}x{height}")]
     NotEquirect {
@@ -97,35 +105,131 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> FileError + '_ {
     move |source| FileError::Io { path: path.to_path_buf(), source }
 }
 
-/// Decodes an OpenEXR file's first RGB layer (any compression the `exr`
-/// crate reads, DWAB included) from bytes.
+/// Decodes an OpenEXR file from bytes (any compression the `exr` crate
+/// reads, DWAB included).
+///
+/// Which channels: files name them `R`, `G`, `B` as a rule, but renderers
+/// also write layers (`diffuse.R`, or Blender's `ViewLayer.Combined.R`),
+/// several parts, or luminance alone (`Y`). The image is the first of, in
+/// order of parts and, within a part, with the unprefixed channels first,
+/// then the prefixes in the file's (alphabetical) order:
+///
+/// 1. a set of `R`, `G` and `B` channels sharing a prefix;
+/// 2. failing any, a `Y` channel, read as grey (`R = G = B = Y`).
+///
+/// Channel names compare without regard to case. Other channels (alpha,
+/// depth, other layers) are not read; the chroma of a luminance-chroma
+/// image (`Y`, `RY`, `BY`) is not either, with a warning. A choice other than the first part's
+/// unprefixed `R`, `G`, `B` is logged. Half, float and unsigned-integer
+/// samples are all widened to f32.
 pub fn decode_exr(bytes: &[u8], path: &Path) -> Result<RgbImage, FileError> {
     use exr::prelude::{ReadChannels, ReadLayers};
-    struct Px {
-        w: usize,
-        h: usize,
-        p: Vec<Vec3>,
-    }
     let img = exr::prelude::read()
         .no_deep_data()
         .largest_resolution_level()
-        .rgb_channels(
-            |size: exr::math::Vec2<usize>, _: &exr::prelude::RgbChannels| Px {
-                w: size.width(),
-                h: size.height(),
-                p: vec![Vec3::ZERO; size.width() * size.height()],
-            },
-            |px: &mut Px, pos: exr::math::Vec2<usize>, (r, g, b): (f32, f32, f32)| {
-                let k = pos.y() * px.w + pos.x();
-                px.p[k] = Vec3::new(r, g, b);
-            },
-        )
-        .first_valid_layer()
+        .all_channels()
+        .all_layers()
         .all_attributes()
         .from_buffered(Cursor::new(bytes))
         .map_err(|e| FileError::Decode { path: path.to_path_buf(), reason: e.to_string() })?;
-    let px = img.layer_data.channel_data.pixels;
-    Ok(RgbImage { width: px.w, height: px.h, pixels: px.p, clipped: Vec::new() })
+    let layers = &img.layer_data;
+    let Some(pick) = pick_exr_channels(layers) else {
+        let found = layers
+            .iter()
+            .enumerate()
+            .map(|(k, l)| {
+                let names: Vec<String> = l.channel_data.list.iter().map(|c| c.name.to_string()).collect();
+                format!("part {k}: {}", if names.is_empty() { "none".to_string() } else { names.join(", ") })
+            })
+            .collect::<Vec<_>>()
+            .join("; ");
+        return Err(FileError::ExrChannels { path: path.to_path_buf(), found });
+    };
+    let layer = &layers[pick.part];
+    let (w, h) = (layer.size.width(), layer.size.height());
+    let chans: Vec<&exr::prelude::AnyChannel<exr::prelude::FlatSamples>> =
+        pick.channels.iter().map(|&c| &layer.channel_data.list[c]).collect();
+    for c in &chans {
+        if c.sampling != exr::math::Vec2(1, 1) || c.sample_data.len() != w * h {
+            return Err(FileError::Decode {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "channel `{}` is subsampled ({}x{}); gleam reads full-resolution channels",
+                    c.name,
+                    c.sampling.x(),
+                    c.sampling.y()
+                ),
+            });
+        }
+    }
+    if pick.chroma {
+        tracing::warn!(file = %path.display(), "luminance-chroma image: reading Y alone as grey; its colour (RY, BY) is not read");
+    } else if pick.part != 0 || !pick.prefix.is_empty() || chans.len() == 1 {
+        let names: Vec<String> = chans.iter().map(|c| c.name.to_string()).collect();
+        tracing::info!(file = %path.display(), part = pick.part, "reading channels {}", names.join(", "));
+    }
+    // Each channel widened to f32 once; Y alone stands for all three.
+    let planes: Vec<std::borrow::Cow<'_, [f32]>> = chans
+        .iter()
+        .map(|c| match &c.sample_data {
+            exr::prelude::FlatSamples::F32(v) => std::borrow::Cow::Borrowed(v.as_slice()),
+            exr::prelude::FlatSamples::F16(v) => v.iter().map(|x| x.to_f32()).collect(),
+            exr::prelude::FlatSamples::U32(v) => v.iter().map(|&x| x as f32).collect(),
+        })
+        .collect();
+    let plane = |c: usize| planes[c.min(planes.len() - 1)].iter();
+    let pixels = plane(0).zip(plane(1)).zip(plane(2)).map(|((&r, &g), &b)| Vec3::new(r, g, b)).collect();
+    Ok(RgbImage { width: w, height: h, pixels, clipped: Vec::new() })
+}
+
+/// The channels [`decode_exr`] reads: a part, the channels' prefix, and
+/// their indices in that part (`R`, `G`, `B`, or `Y` alone).
+struct ExrPick {
+    /// Index of the part (layer) in the file.
+    part: usize,
+    /// The prefix before the channels' last `.` (empty for `R`, `G`, `B`).
+    prefix: String,
+    /// Indices into the part's channel list.
+    channels: Vec<usize>,
+    /// `Y` comes with chroma channels (`RY`, `BY`) that are not read: the
+    /// colour is lost, which is said in a warning.
+    chroma: bool,
+}
+
+/// The first `R`, `G`, `B` set, else the first `Y` channel, in the order
+/// [`decode_exr`] documents; `None` when the file has neither.
+fn pick_exr_channels(layers: &[exr::prelude::Layer<exr::prelude::AnyChannels<exr::prelude::FlatSamples>>]) -> Option<ExrPick> {
+    // (part, prefix, base name upper-cased, channel index); unprefixed sort first.
+    let mut named: Vec<(usize, String, String, usize)> = Vec::new();
+    for (part, l) in layers.iter().enumerate() {
+        for (k, c) in l.channel_data.list.iter().enumerate() {
+            let name = c.name.to_string();
+            let (prefix, base) = match name.rsplit_once('.') {
+                Some((p, b)) => (p.to_string(), b.to_ascii_uppercase()),
+                None => (String::new(), name.to_ascii_uppercase()),
+            };
+            named.push((part, prefix, base, k));
+        }
+    }
+    named.sort_by(|a, b| (a.0, !a.1.is_empty(), &a.1).cmp(&(b.0, !b.1.is_empty(), &b.1)));
+    let find = |part: usize, prefix: &str, base: &str| named.iter().find(|n| n.0 == part && n.1 == prefix && n.2 == base).map(|n| n.3);
+    let groups: Vec<(usize, &str)> = {
+        let mut g: Vec<(usize, &str)> = named.iter().map(|n| (n.0, n.1.as_str())).collect();
+        g.dedup();
+        g
+    };
+    for &(part, prefix) in &groups {
+        if let (Some(r), Some(g), Some(b)) = (find(part, prefix, "R"), find(part, prefix, "G"), find(part, prefix, "B")) {
+            return Some(ExrPick { part, prefix: prefix.to_string(), channels: vec![r, g, b], chroma: false });
+        }
+    }
+    for &(part, prefix) in &groups {
+        if let Some(y) = find(part, prefix, "Y") {
+            let chroma = find(part, prefix, "RY").is_some() || find(part, prefix, "BY").is_some();
+            return Some(ExrPick { part, prefix: prefix.to_string(), channels: vec![y], chroma });
+        }
+    }
+    None
 }
 
 /// Reads a linear float image (`.exr` or `.hdr`) and sanitises it: NaN,
