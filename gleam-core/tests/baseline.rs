@@ -28,12 +28,13 @@ fn pairs(v: &[(RgbImage, ViewMeta)]) -> Vec<(&RgbImage, &ViewMeta)> {
 }
 
 #[test]
-fn plain_unwrap_of_a_constant_environment_is_constant_on_any_grid() {
+fn plain_unwraps_of_a_constant_environment_are_constant() {
     let c = Vec3::new(0.5, 1.0, 2.0);
     let v = views_of(&EquirectMap::filled(64, 32, c));
-    for offset in [0.0, 0.25, 0.5, 0.9] {
-        let map = plain_unwrap_offset(&pairs(&v), 16, offset).expect("offset in range");
-        assert_eq!((map.width, map.height), (16, 8));
+    let offset = [0.0, 0.25, 0.5, 0.9].map(|f| (format!("offset {f}"), plain_unwrap_offset(&pairs(&v), 16, f).expect("offset in range")));
+    let footprint = [1, 2, 4].map(|n| (format!("{n} rays"), plain_unwrap_footprint(&pairs(&v), 16, n).expect("rays in range")));
+    for (what, map) in offset.iter().chain(&footprint) {
+        assert_eq!((map.width, map.height), (16, 8), "{what}");
         for p in &map.pixels {
             assert_vec_close!(*p, c, 1e-5);
         }
@@ -41,12 +42,12 @@ fn plain_unwrap_of_a_constant_environment_is_constant_on_any_grid() {
 }
 
 #[test]
-fn offset_zero_is_the_plain_unwrap() {
+fn offset_zero_and_one_ray_a_pixel_are_the_plain_unwrap() {
     let env = EquirectMap::from_fn(128, 64, |d| Vec3::new(d.x.max(0.0), d.y * d.y, 1.0 + d.z));
     let v = views_of(&env);
     let a = plain_unwrap(&pairs(&v), 32);
-    let b = plain_unwrap_offset(&pairs(&v), 32, 0.0).expect("offset in range");
-    assert_eq!(a.pixels, b.pixels);
+    assert_eq!(a.pixels, plain_unwrap_offset(&pairs(&v), 32, 0.0).expect("offset in range").pixels);
+    assert_eq!(a.pixels, plain_unwrap_footprint(&pairs(&v), 32, 1).expect("rays in range").pixels);
 }
 
 /// With radiance equal to `u`, a cell of the offset grid `c` holds the
@@ -107,27 +108,6 @@ fn the_offset_grid_wraps_at_the_seam() {
         let second = map.pixels[j * w + 1].x;
         assert!(second < 0.05, "row {j}: comparison cell 1 holds {second}");
     }
-}
-
-#[test]
-fn footprint_binning_of_a_constant_environment_is_constant() {
-    let c = Vec3::new(0.5, 1.0, 2.0);
-    let v = views_of(&EquirectMap::filled(64, 32, c));
-    for rays in [1, 2, 4] {
-        let map = plain_unwrap_footprint(&pairs(&v), 16, rays).expect("rays in range");
-        for p in &map.pixels {
-            assert_vec_close!(*p, c, 1e-5);
-        }
-    }
-}
-
-#[test]
-fn one_ray_a_pixel_is_the_plain_unwrap() {
-    let env = EquirectMap::from_fn(128, 64, |d| Vec3::new(d.x.max(0.0), d.y * d.y, 1.0 + d.z));
-    let v = views_of(&env);
-    let a = plain_unwrap(&pairs(&v), 32);
-    let b = plain_unwrap_footprint(&pairs(&v), 32, 1).expect("rays in range");
-    assert_eq!(a.pixels, b.pixels);
 }
 
 #[test]

@@ -199,7 +199,8 @@ struct ExrPick {
 /// The first `R`, `G`, `B` set, else the first `Y` channel, in the order
 /// [`decode_exr`] documents; `None` when the file has neither.
 fn pick_exr_channels(layers: &[exr::prelude::Layer<exr::prelude::AnyChannels<exr::prelude::FlatSamples>>]) -> Option<ExrPick> {
-    // (part, prefix, base name upper-cased, channel index); unprefixed sort first.
+    // (part, prefix, base name upper-cased, channel index), sorted by part
+    // and prefix: the empty prefix sorts first.
     let mut named: Vec<(usize, String, String, usize)> = Vec::new();
     for (part, l) in layers.iter().enumerate() {
         for (k, c) in l.channel_data.list.iter().enumerate() {
@@ -211,7 +212,7 @@ fn pick_exr_channels(layers: &[exr::prelude::Layer<exr::prelude::AnyChannels<exr
             named.push((part, prefix, base, k));
         }
     }
-    named.sort_by(|a, b| (a.0, !a.1.is_empty(), &a.1).cmp(&(b.0, !b.1.is_empty(), &b.1)));
+    named.sort_by(|a, b| (a.0, &a.1).cmp(&(b.0, &b.1)));
     let find = |part: usize, prefix: &str, base: &str| named.iter().find(|n| n.0 == part && n.1 == prefix && n.2 == base).map(|n| n.3);
     let groups: Vec<(usize, &str)> = {
         let mut g: Vec<(usize, &str)> = named.iter().map(|n| (n.0, n.1.as_str())).collect();

@@ -36,63 +36,72 @@ fn decode(bytes: &[u8]) -> std::result::Result<gleam_core::view::RgbImage, FileE
 }
 
 /// Every pixel is `(value(r), value(g), value(b))`.
-fn assert_rgb(img: &gleam_core::view::RgbImage, r: f32, g: f32, b: f32) {
-    assert_eq!((img.width, img.height), (W, H));
+fn assert_rgb(what: &str, img: &gleam_core::view::RgbImage, (r, g, b): (f32, f32, f32)) {
+    assert_eq!((img.width, img.height), (W, H), "{what}");
     for (k, p) in img.pixels.iter().enumerate() {
-        assert_eq!(*p, Vec3::new(value(r, k), value(g, k), value(b, k)), "pixel {k}");
+        assert_eq!(*p, Vec3::new(value(r, k), value(g, k), value(b, k)), "{what}: pixel {k}");
     }
 }
 
-#[test]
-fn plain_rgb_with_alpha_is_read() {
-    let img = decode(&one_part(vec![channel("R", 1.0), channel("G", 2.0), channel("B", 3.0), channel("A", 9.0)])).expect("decodes");
-    assert_rgb(&img, 1.0, 2.0, 3.0);
+/// One part's channels (each `channel(name, tag)`) and the tags of the
+/// channels read as R, G and B.
+struct Case {
+    /// What the case checks.
+    what: &'static str,
+    /// The file's channels: name and tag.
+    channels: &'static [(&'static str, f32)],
+    /// Tags expected in R, G and B.
+    rgb: (f32, f32, f32),
 }
 
-#[test]
-fn a_prefixed_layer_is_read() {
-    let img = decode(&one_part(vec![channel("diffuse.R", 1.0), channel("diffuse.G", 2.0), channel("diffuse.B", 3.0), channel("A", 9.0)]))
-        .expect("decodes");
-    assert_rgb(&img, 1.0, 2.0, 3.0);
-    // Blender's multilayer names: the prefix is everything before the last dot.
-    let img = decode(&one_part(vec![
-        channel("ViewLayer.Combined.R", 4.0),
-        channel("ViewLayer.Combined.G", 5.0),
-        channel("ViewLayer.Combined.B", 6.0),
-        channel("ViewLayer.Depth.Z", 9.0),
-    ]))
-    .expect("decodes");
-    assert_rgb(&img, 4.0, 5.0, 6.0);
-}
+const CASES: &[Case] = &[
+    Case { what: "R, G, B and alpha", channels: &[("R", 1.0), ("G", 2.0), ("B", 3.0), ("A", 9.0)], rgb: (1.0, 2.0, 3.0) },
+    Case {
+        what: "a prefixed layer",
+        channels: &[("diffuse.R", 1.0), ("diffuse.G", 2.0), ("diffuse.B", 3.0), ("A", 9.0)],
+        rgb: (1.0, 2.0, 3.0),
+    },
+    Case {
+        what: "Blender's multilayer names: the prefix is everything before the last dot",
+        channels: &[
+            ("ViewLayer.Combined.R", 4.0),
+            ("ViewLayer.Combined.G", 5.0),
+            ("ViewLayer.Combined.B", 6.0),
+            ("ViewLayer.Depth.Z", 9.0),
+        ],
+        rgb: (4.0, 5.0, 6.0),
+    },
+    Case {
+        what: "unprefixed R, G, B before a layer (\"Albedo.B\" comes before \"B\" in the file)",
+        channels: &[("Albedo.R", 4.0), ("Albedo.G", 5.0), ("Albedo.B", 6.0), ("R", 1.0), ("G", 2.0), ("B", 3.0)],
+        rgb: (1.0, 2.0, 3.0),
+    },
+    Case {
+        what: "a set missing B passed over for the next full set",
+        channels: &[("a.R", 7.0), ("a.G", 8.0), ("b.R", 1.0), ("b.G", 2.0), ("b.B", 3.0)],
+        rgb: (1.0, 2.0, 3.0),
+    },
+    Case { what: "lower-case names", channels: &[("r", 1.0), ("g", 2.0), ("b", 3.0)], rgb: (1.0, 2.0, 3.0) },
+    Case { what: "luminance alone, as grey", channels: &[("Y", 1.0), ("A", 9.0)], rgb: (1.0, 1.0, 1.0) },
+    Case {
+        what: "R, G, B in any layer before luminance",
+        channels: &[("Y", 7.0), ("beauty.R", 1.0), ("beauty.G", 2.0), ("beauty.B", 3.0)],
+        rgb: (1.0, 2.0, 3.0),
+    },
+    Case {
+        what: "a luminance-chroma image: its luminance as grey (its chroma not read, with a warning)",
+        channels: &[("Y", 1.0), ("RY", 7.0), ("BY", 8.0)],
+        rgb: (1.0, 1.0, 1.0),
+    },
+];
 
 #[test]
-fn unprefixed_rgb_comes_before_a_layer() {
-    // "albedo" sorts before "R": the unprefixed set must still win.
-    let img = decode(&one_part(vec![
-        channel("albedo.R", 4.0),
-        channel("albedo.G", 5.0),
-        channel("albedo.B", 6.0),
-        channel("R", 1.0),
-        channel("G", 2.0),
-        channel("B", 3.0),
-    ]))
-    .expect("decodes");
-    assert_rgb(&img, 1.0, 2.0, 3.0);
-}
-
-#[test]
-fn a_set_missing_a_channel_is_passed_over() {
-    // "a.R" and "a.G" without "a.B": the next full set is read.
-    let img =
-        decode(&one_part(vec![channel("a.R", 7.0), channel("a.G", 8.0), channel("b.R", 1.0), channel("b.G", 2.0), channel("b.B", 3.0)]))
-            .expect("decodes");
-    assert_rgb(&img, 1.0, 2.0, 3.0);
-}
-
-#[test]
-fn lower_case_names_are_read() {
-    let img = decode(&one_part(vec![channel("r", 1.0), channel("g", 2.0), channel("b", 3.0)])).expect("decodes");
-    assert_rgb(&img, 1.0, 2.0, 3.0);
+fn single_part_files_read_the_channels_the_rules_pick() {
+    for case in CASES {
+        let channels = case.channels.iter().map(|&(n, t)| channel(n, t)).collect();
+        let img = decode(&one_part(channels)).unwrap_or_else(|e| panic!("{}: {e}", case.what));
+        assert_rgb(case.what, &img, case.rgb);
+    }
 }
 
 #[test]
@@ -104,20 +113,7 @@ fn rgb_in_a_later_part_is_read() {
     let mut out = Cursor::new(Vec::new());
     image.write().to_buffered(&mut out).expect("write exr");
     let img = decode(out.get_ref()).expect("decodes");
-    assert_rgb(&img, 1.0, 2.0, 3.0);
-}
-
-#[test]
-fn luminance_alone_reads_as_grey() {
-    let img = decode(&one_part(vec![channel("Y", 1.0), channel("A", 9.0)])).expect("decodes");
-    assert_rgb(&img, 1.0, 1.0, 1.0);
-}
-
-#[test]
-fn rgb_anywhere_comes_before_luminance() {
-    let img = decode(&one_part(vec![channel("Y", 7.0), channel("beauty.R", 1.0), channel("beauty.G", 2.0), channel("beauty.B", 3.0)]))
-        .expect("decodes");
-    assert_rgb(&img, 1.0, 2.0, 3.0);
+    assert_rgb("a later part", &img, (1.0, 2.0, 3.0));
 }
 
 #[test]
@@ -143,11 +139,4 @@ fn no_colour_channels_is_a_clear_error() {
     let msg = e.to_string();
     assert!(msg.starts_with("test.exr: no R, G and B channels"), "{msg}");
     assert!(msg.contains("part 0: A, Z, a.R"), "{msg}");
-}
-
-#[test]
-fn a_luminance_chroma_image_reads_its_luminance_as_grey() {
-    // Its chroma is not read (a warning says so); the luminance is not lost.
-    let img = decode(&one_part(vec![channel("Y", 1.0), channel("RY", 7.0), channel("BY", 8.0)])).expect("decodes");
-    assert_rgb(&img, 1.0, 1.0, 1.0);
 }
