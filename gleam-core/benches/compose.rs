@@ -12,7 +12,7 @@ use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::clock::NoClock;
 use gleam_core::compose::fast::FastComposer;
 use gleam_core::compose::reference::{NearestFill, ReferenceComposer};
-use gleam_core::compose::{ComposeParams, Composer, ComposerKind, Composition, FillMode};
+use gleam_core::compose::{Blend, ComposeParams, Composer, ComposerKind, Composition, FillMode};
 use gleam_core::glam::{DVec3, Vec3};
 use gleam_core::policy::{Policy, PRESETS};
 use gleam_core::sampling::{sample_view, Sample};
@@ -88,6 +88,21 @@ fn bench(c: &mut Criterion) {
         }
     }
     local.finish();
+
+    // The blends, same samples, same run: the linear mean (the default) and
+    // the log blend (two compositions and the restore of each block's
+    // energy).
+    let mut blend = c.benchmark_group("blend");
+    blend.sample_size(20);
+    for name in ["SV", "MV5"] {
+        let policy = Policy::preset(name).expect("preset");
+        let samples = samples_for(&policy, &env);
+        for b in [Blend::Linear, Blend::Log] {
+            let params = ComposeParams { blend: b, ..policy.compose_params() };
+            time_compose(&mut blend, format!("{name}/{b:?}"), &mut *ComposerKind::Fast.build(), &samples, &params);
+        }
+    }
+    blend.finish();
 
     // The fast composer on one thread against several (the default is
     // `fast::DEFAULT_THREADS`), same samples, same run; the output is the

@@ -10,7 +10,7 @@
 //! | MV4 | 500  | 300  | 128 |
 //! | MV5 | 2000 | 200  | 64  |
 
-use crate::compose::{ComposeParams, FillMode, MAX_FACE_RES};
+use crate::compose::{Blend, ComposeParams, FillMode, MAX_FACE_RES};
 use crate::reliability::Reliability;
 use crate::sampling::{SampleOrder, SamplingOptions, SourceId};
 use crate::store::StoreConfig;
@@ -41,6 +41,9 @@ pub struct Policy {
     /// How the fast composer fills the texels no sample reached.
     #[serde(default)]
     pub fill: FillMode,
+    /// How the samples reaching a texel are averaged.
+    #[serde(default)]
+    pub blend: Blend,
 }
 
 /// Why a policy was rejected.
@@ -85,6 +88,7 @@ impl Policy {
             capacity: 1 << 20,
             update_interval_ms: 33,
             fill: FillMode::default(),
+            blend: Blend::default(),
         }
     }
 
@@ -130,7 +134,7 @@ impl Policy {
     /// The composition parameters.
     #[must_use]
     pub fn compose_params(&self) -> ComposeParams {
-        ComposeParams { face_res: self.face_res, radius: self.radius, sharpness: self.sharpness, fill: self.fill }
+        ComposeParams { face_res: self.face_res, radius: self.radius, sharpness: self.sharpness, fill: self.fill, blend: self.blend }
     }
 
     /// The store limits.

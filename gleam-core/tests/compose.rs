@@ -7,7 +7,7 @@ use common::sample;
 use gleam_core::clock::NoClock;
 use gleam_core::compose::fast::FastComposer;
 use gleam_core::compose::reference::ReferenceComposer;
-use gleam_core::compose::{ComposeError, ComposeParams, Composer, FillMode};
+use gleam_core::compose::{Blend, ComposeError, ComposeParams, Composer, FillMode};
 use gleam_core::cubemap::{texel_centre_coords, CubeGeometry, Face};
 use gleam_core::geom::{angle_between, fibonacci_sphere};
 use gleam_core::glam::Vec3;
@@ -16,7 +16,7 @@ use gleam_core::sampling::Sample;
 use gleam_core::sphere::CubeView;
 use proptest::prelude::*;
 
-const P: ComposeParams = ComposeParams { face_res: 16, radius: 2.0, sharpness: 0.0, fill: FillMode::Pyramid };
+const P: ComposeParams = ComposeParams { face_res: 16, radius: 2.0, sharpness: 0.0, fill: FillMode::Pyramid, blend: Blend::Linear };
 
 fn both() -> [Box<dyn Composer>; 2] {
     [Box::new(ReferenceComposer::default()), Box::new(FastComposer::default())]
@@ -200,7 +200,11 @@ fn many_samples_on_one_texel_accumulate_accurately() {
     }
     let want = (num / den) as f32;
     let out = FastComposer::default()
-        .compose(&s, &ComposeParams { face_res: res, radius: 1.0, sharpness: 0.0, fill: FillMode::Pyramid }, &mut NoClock)
+        .compose(
+            &s,
+            &ComposeParams { face_res: res, radius: 1.0, sharpness: 0.0, fill: FillMode::Pyramid, blend: Blend::Linear },
+            &mut NoClock,
+        )
         .expect("compose");
     let k = out.cubemap.index(Face::NegY, 3, 3);
     let got = out.cubemap.texels[k].x;
@@ -349,9 +353,9 @@ fn incremental_composition_matches_composing_from_scratch() {
     // Batches from 5 sources at 30 Hz into a store with a 200 ms age and a
     // capacity that evicts (and shortens) batches; after each step the
     // incremental composition must equal a fresh one of the live samples.
-    for fill in [FillMode::Pyramid, FillMode::Exact] {
+    for (fill, blend) in [(FillMode::Pyramid, Blend::Linear), (FillMode::Exact, Blend::Linear), (FillMode::Pyramid, Blend::Log)] {
         let mut rng = Rng::new(7);
-        let params = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0, fill };
+        let params = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0, fill, blend };
         let mut store = SampleStore::new(StoreConfig { max_age_ms: 200, capacity: 2500 });
         let mut inc = IncrementalComposer::new();
         let mut out = Composition::empty();
@@ -391,8 +395,8 @@ fn incremental_composition_matches_composing_from_scratch() {
             let held: usize = inc.held().map(|(_, s)| s.len()).sum();
             assert_eq!(held, live.len(), "step {step}: it holds exactly the live samples");
         }
-        println!("{fill:?}: worst relative texel difference over {} steps: {worst:e}", REBUILD_EVERY + 40);
-        assert!(worst < 1e-4, "{fill:?}: incremental and fresh compositions differ by {worst}");
+        println!("{fill:?} {blend:?}: worst relative texel difference over {} steps: {worst:e}", REBUILD_EVERY + 40);
+        assert!(worst < 1e-4, "{fill:?} {blend:?}: incremental and fresh compositions differ by {worst}");
     }
 }
 
@@ -435,7 +439,7 @@ fn fast_output_does_not_depend_on_threads() {
             }
         }
         for fill in [FillMode::Pyramid, FillMode::Local, FillMode::Exact] {
-            let p = ComposeParams { face_res: res, radius, sharpness: 2.0, fill };
+            let p = ComposeParams { face_res: res, radius, sharpness: 2.0, fill, blend: Blend::Linear };
             let one = FastComposer::with_threads(1).compose(&s, &p, &mut NoClock).expect("compose");
             for threads in 2..=5 {
                 let many = FastComposer::with_threads(threads).compose(&s, &p, &mut NoClock).expect("compose");
@@ -463,7 +467,7 @@ fn incremental_composition_in_parts_matches_one_thread() {
     use gleam_core::compose::fast::IncrementalComposer;
     use gleam_core::compose::Composition;
     use gleam_core::store::{Batch, SampleStore, StoreConfig};
-    let params = ComposeParams { face_res: 32, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid };
+    let params = ComposeParams { face_res: 32, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid, blend: Blend::Linear };
     let mut store = SampleStore::new(StoreConfig { max_age_ms: 1000, capacity: 10_000 });
     // Sparse (most texels are filled, not reached), from three sources.
     let dirs = fibonacci_sphere(300);
@@ -529,7 +533,7 @@ fn one_sample_reaches_exactly_the_texels_within_the_radius() {
         if near_edge {
             continue;
         }
-        let params = ComposeParams { face_res: res, radius, sharpness: 0.0, fill: FillMode::Pyramid };
+        let params = ComposeParams { face_res: res, radius, sharpness: 0.0, fill: FillMode::Pyramid, blend: Blend::Linear };
         for mut comp in both() {
             let out = comp.compose(&[sample(d, Vec3::ONE)], &params, &mut NoClock).expect("compose");
             for k in 0..res * res {
@@ -587,7 +591,7 @@ fn exact_fill_is_the_reference_search() {
                 s.push(Sample { radiance: last.radiance * 3.0, reliability: 0.7, ..last });
             }
         }
-        let p = ComposeParams { face_res: res, radius: 1.0, sharpness: 2.0, fill: FillMode::Exact };
+        let p = ComposeParams { face_res: res, radius: 1.0, sharpness: 2.0, fill: FillMode::Exact, blend: Blend::Linear };
         let f = FastComposer::default().compose(&s, &p, &mut NoClock).expect("fast");
         let geo = CubeGeometry::new(res);
         for k in (0..geo.len()).filter(|&k| !f.reached[k]) {
@@ -628,7 +632,7 @@ proptest! {
     #[test]
     fn exact_fill_is_the_reference_search_for_any_samples(s in arb_samples(), res in 1usize..40, radius in 1.0f32..3.0) {
         prop_assume!(!s.is_empty());
-        let p = ComposeParams { face_res: res, radius, sharpness: 2.0, fill: FillMode::Exact };
+        let p = ComposeParams { face_res: res, radius, sharpness: 2.0, fill: FillMode::Exact, blend: Blend::Linear };
         let f = FastComposer::default().compose(&s, &p, &mut NoClock).expect("compose");
         let geo = CubeGeometry::new(res);
         for k in (0..geo.len()).filter(|&k| !f.reached[k]) {

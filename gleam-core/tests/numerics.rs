@@ -9,7 +9,7 @@ use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::clock::NoClock;
 use gleam_core::compose::fast::FastComposer;
 use gleam_core::compose::reference::ReferenceComposer;
-use gleam_core::compose::{ComposeError, ComposeParams, Composer, ComposerKind, FillMode};
+use gleam_core::compose::{Blend, ComposeError, ComposeParams, Composer, ComposerKind, FillMode};
 use gleam_core::cubemap::{CubeGeometry, Cubemap, Face};
 use gleam_core::estimate::Estimator;
 use gleam_core::geom::{fibonacci_sphere, intersect_sphere};
@@ -22,7 +22,7 @@ use gleam_core::store::{Batch, SampleStore, StoreConfig};
 use gleam_core::view::{linear_from_srgb8, RgbImage, ViewMeta, ViewMetaJson};
 use std::f32::consts::PI;
 
-const P: ComposeParams = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid };
+const P: ComposeParams = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid, blend: Blend::Linear };
 
 fn composers() -> [(&'static str, Box<dyn Composer>); 2] {
     [("reference", Box::new(ReferenceComposer::default())), ("fast", Box::new(FastComposer::default()))]
@@ -471,7 +471,7 @@ mod families {
         #[test]
         fn extreme_mixtures_stay_convex(samples in proptest::collection::vec(extreme_sample(), 1..60), res in 1usize..12) {
             for (name, mut c) in composers() {
-                let out = c.compose(&samples, &ComposeParams { face_res: res, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid }, &mut NoClock).expect("composes");
+                let out = c.compose(&samples, &ComposeParams { face_res: res, radius: 2.0, sharpness: 2.0, fill: FillMode::Pyramid, blend: Blend::Linear }, &mut NoClock).expect("composes");
                 assert_convex(&out.cubemap, &samples, name);
             }
         }

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use gleam_core::compose::{ComposerKind, FillMode};
+use gleam_core::compose::{Blend, ComposerKind, FillMode};
 use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
@@ -38,6 +38,12 @@ enum FillArg {
     Pyramid,
     Local,
     Exact,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum BlendArg {
+    Linear,
+    Log,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -89,6 +95,10 @@ struct PolicyArgs {
     /// nearest-sample value exactly, slower still; docs/results.md).
     #[arg(long, value_enum)]
     fill: Option<FillArg>,
+    /// How the samples reaching a texel are averaged: linear (the paper's) or log (log radiance, each block's
+    /// energy kept: lower log error where views overlap, about three times the composition time; docs/results.md).
+    #[arg(long, value_enum)]
+    blend: Option<BlendArg>,
 }
 
 impl PolicyArgs {
@@ -105,6 +115,7 @@ impl PolicyArgs {
             ("--reliability", self.reliability.is_some()),
             ("--order", self.order.is_some()),
             ("--fill", self.fill.is_some()),
+            ("--blend", self.blend.is_some()),
         ];
         flags.into_iter().filter(|(_, given)| *given).map(|(name, _)| name).collect()
     }
@@ -156,6 +167,12 @@ impl PolicyArgs {
                 FillArg::Pyramid => FillMode::Pyramid,
                 FillArg::Local => FillMode::Local,
                 FillArg::Exact => FillMode::Exact,
+            };
+        }
+        if let Some(v) = self.blend {
+            p.blend = match v {
+                BlendArg::Linear => Blend::Linear,
+                BlendArg::Log => Blend::Log,
             };
         }
         p.validate()?;

@@ -259,14 +259,15 @@ pub fn format_report(r: &UnwrapReport) -> String {
     let p = &r.policy;
     let _ = writeln!(
         s,
-        "policy: {} samples/list, age {} ms, face {} px, radius {} texels, reliability {}, order {}; composer {}",
+        "policy: {} samples/list, age {} ms, face {} px, radius {} texels, reliability {}, order {}; composer {}, blend {}",
         p.samples_per_list,
         p.max_age_ms,
         p.face_res,
         p.radius,
         p.reliability.name(),
         p.order.name(),
-        r.composer
+        r.composer,
+        p.blend.name()
     );
     for (k, v) in r.views.iter().enumerate() {
         let _ = writeln!(

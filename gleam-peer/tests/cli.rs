@@ -89,6 +89,28 @@ fn render_then_unwrap_multi_view_with_json_report() {
     assert_eq!(l.sanitized.total(), 0);
     let shj: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sh).expect("sh file")).expect("sh json");
     assert_eq!(shj["coefficients"].as_array().map(Vec::len), Some(9));
+    // The same views with the log blend: said in the report, a valid map.
+    let o = run(&[
+        "unwrap",
+        "--view",
+        &va,
+        "--view",
+        &vb,
+        "--view",
+        &vc,
+        "--policy",
+        "MV5",
+        "--blend",
+        "log",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("composer fast, blend log"), "{}", text(&o));
+    assert_eq!(last_json(&o)["policy"]["blend"], "log");
+    let l = files::read_float_image(&out).expect("output reads back");
+    assert!(l.image.pixels.iter().all(|p| p.is_finite() && p.min_element() >= 0.0));
 }
 
 #[test]
@@ -203,6 +225,10 @@ fn bad_inputs_fail_clearly() {
             "samples",
         ),
         (vec!["unwrap".into(), "--view".into(), good_view.clone(), "--width".into(), "7".into(), "--out".into(), out_s.into()], "--width"),
+        (
+            vec!["unwrap".into(), "--view".into(), good_view.clone(), "--blend".into(), "median".into(), "--out".into(), out_s.into()],
+            "invalid value 'median' for '--blend <BLEND>'",
+        ),
         (
             vec![
                 "unwrap".into(),

@@ -12,11 +12,14 @@ use gleam_sim::eval::{evaluate, render_views, CaptureKind, PlainVariants, Row};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
-#[command(name = "gleam-sim", about = "gleam's evaluation harness")]
+#[command(name = "gleam-sim", about = "gleam's evaluation harness", args_conflicts_with_subcommands = true)]
 struct Cli {
-    /// Without a subcommand: `classroom` with its defaults on the embedded map.
+    /// Without a subcommand: `classroom` (by default on the embedded map), with the flags given here.
     #[command(subcommand)]
     command: Option<Command>,
+    /// `classroom`'s flags, for the run without a subcommand (`gleam-sim --viewpoints 8`).
+    #[command(flatten)]
+    classroom: ClassroomArgs,
 }
 
 /// Arguments of `classroom`.
@@ -43,6 +46,9 @@ struct ClassroomArgs {
     /// Override the policy's face resolution.
     #[arg(long)]
     face_res: Option<usize>,
+    /// How every peer averages the samples reaching a texel: linear (the default) or log.
+    #[arg(long, value_enum)]
+    blend: Option<BlendArg>,
     /// Compose as soon as samples arrive, at most once per this many ms (default: at each update interval).
     #[arg(long)]
     on_arrival_ms: Option<u64>,
@@ -116,6 +122,24 @@ enum FillArg {
     Local,
     /// The reference's nearest-sample fill, exactly.
     Exact,
+}
+
+/// How the samples reaching a texel are averaged (`--blend`).
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum BlendArg {
+    /// The paper's weighted mean of radiance.
+    Linear,
+    /// The weighted mean of log radiance, each block's energy kept.
+    Log,
+}
+
+impl From<BlendArg> for gleam_core::compose::Blend {
+    fn from(b: BlendArg) -> Self {
+        match b {
+            BlendArg::Linear => gleam_core::compose::Blend::Linear,
+            BlendArg::Log => gleam_core::compose::Blend::Log,
+        }
+    }
 }
 
 /// A sample order by its name (`--order`).
@@ -235,6 +259,9 @@ enum Command {
         /// The fast composer's fill: pyramid (the default), local or exact.
         #[arg(long, value_enum)]
         fill: Option<FillArg>,
+        /// How the samples reaching a texel are averaged, both composers: linear (the default) or log.
+        #[arg(long, value_enum)]
+        blend: Option<BlendArg>,
         /// Sample order under the budget: centre-first, stratified or pooled (overrides the preset's).
         #[arg(long, value_parser = parse_order)]
         order: Option<SampleOrder>,
@@ -380,6 +407,9 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     if let Some(r) = a.face_res {
         cfg.policy.face_res = r;
     }
+    if let Some(b) = a.blend {
+        cfg.policy.blend = b.into();
+    }
     cfg.compose_on_arrival = a.on_arrival_ms.map(std::time::Duration::from_millis);
     cfg.frame_size = a.frame_size;
     cfg.composer = match a.composer.as_str() {
@@ -394,7 +424,7 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     let r = run(&cfg)?;
     let p = &cfg.policy;
     println!(
-        "classroom: {} peers around the probe in {}, policy {} ({} samples a list, age {} ms, {} px faces, {}), {} composer, {:.1} s{}",
+        "classroom: {} peers around the probe in {}, policy {} ({} samples a list, age {} ms, {} px faces, {}{}), {} composer, {:.1} s{}",
         r.viewpoints,
         r.env,
         a.policy,
@@ -405,6 +435,7 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
             Some(g) => format!("composed on arrival, at most every {} ms", g.as_millis()),
             None => format!("composed every {} ms", p.update_interval_ms),
         },
+        if p.blend == gleam_core::compose::Blend::Log { ", log blend" } else { "" },
         r.composer,
         r.duration_s,
         if r.dynamic { ", lamp off at 40 % and on at 70 %" } else { "" }
@@ -432,21 +463,7 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let command = cli.command.unwrap_or(Command::Classroom(ClassroomArgs {
-        env: None,
-        viewpoints: 4,
-        policy: "MV5".into(),
-        composer: "fast".into(),
-        samples: None,
-        age_ms: None,
-        face_res: None,
-        on_arrival_ms: None,
-        frame_size: (1280, 720),
-        duration: 6.0,
-        dynamic: false,
-        out: PathBuf::from("gleam-classroom"),
-        json: false,
-    }));
+    let command = cli.command.unwrap_or(Command::Classroom(cli.classroom));
     match command {
         Command::Classroom(a) => classroom(a)?,
         Command::Report { maps_dir, maps, policies, viewpoints, composers, lighting, static_s, dynamic_s, out } => {
@@ -582,6 +599,7 @@ fn main() -> Result<()> {
             radius,
             face_res,
             fill,
+            blend,
             order,
             plain_offset,
             plain_footprint,
@@ -610,6 +628,9 @@ fn main() -> Result<()> {
             }
             if let Some(v) = order {
                 p.order = v;
+            }
+            if let Some(v) = blend {
+                p.blend = v.into();
             }
             p.validate()?;
             let mut rows = Vec::new();

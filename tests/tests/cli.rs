@@ -1,5 +1,6 @@
-//! `gleam-sim classroom` as a user runs it: a short run prints its table and
-//! JSON; bad arguments are refused with errors that name them.
+//! `gleam-sim` (the classroom without a subcommand, and `classroom`) as a
+//! user runs it: a short run prints its table and JSON; bad arguments are
+//! refused with errors that name them.
 
 use std::process::Command;
 
@@ -11,8 +12,8 @@ fn sim(args: &[&str]) -> std::process::Output {
 fn a_short_classroom_run_reports_every_peer() {
     let t = tempfile::tempdir().expect("tempdir");
     let out = t.path().join("room");
+    // Without the subcommand, as the README's first run takes its flags.
     let o = sim(&[
-        "classroom",
         "--viewpoints",
         "2",
         "--duration",
@@ -21,13 +22,15 @@ fn a_short_classroom_run_reports_every_peer() {
         "160x120",
         "--on-arrival-ms",
         "5",
+        "--blend",
+        "log",
         "--json",
         "--out",
         out.to_str().expect("utf8"),
     ]);
     let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     assert!(o.status.success(), "{text}");
-    assert!(text.contains("composed on arrival, at most every 5 ms") && text.contains("| student-1 |"), "{text}");
+    assert!(text.contains("composed on arrival, at most every 5 ms, log blend") && text.contains("| student-1 |"), "{text}");
     let last = String::from_utf8_lossy(&o.stdout).lines().last().expect("json line").to_string();
     let j: serde_json::Value = serde_json::from_str(&last).expect("json");
     let peers = j["peers"].as_array().expect("peers");
@@ -44,6 +47,9 @@ fn bad_classroom_arguments_are_refused_by_name() {
     for (args, want) in [
         (vec!["classroom", "--frame-size", "10x5"], "the width 10 is outside 16 to 4096"),
         (vec!["classroom", "--frame-size", "640"], "expected WIDTHxHEIGHT"),
+        (vec!["--frame-size", "640"], "expected WIDTHxHEIGHT"),
+        (vec!["--blend", "geometric"], "invalid value 'geometric' for '--blend <BLEND>'"),
+        (vec!["estimator-error", "--blend", "max"], "invalid value 'max' for '--blend <BLEND>'"),
         (vec!["classroom", "--policy", "MV9"], "MV9"),
         (vec!["classroom", "--composer", "slow"], "--composer `slow`"),
         (vec!["estimator-error", "--views", "0"], "0 views is out of range (1 to 64)"),

@@ -62,8 +62,9 @@
 //!   exactly the reference's value through buckets of samples,
 //!   `super::nearest`: slower, docs/results.md.)
 
+use super::blend::LogBlendScratch;
 use super::{
-    check, check_params, floor_exact, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, FillMode, Placed,
+    check, check_params, floor_exact, place, sharpness_weight, Blend, ComposeError, ComposeParams, Composer, Composition, FillMode, Placed,
     EXACT_HIT,
 };
 use crate::clock::{Clock, Lap, StageTimes};
@@ -219,6 +220,8 @@ pub struct FastComposer {
     sorted: Vec<Splat>,
     /// The exact fill's buckets and its samples ([`FillMode::Exact`] only).
     nearest: super::nearest::NearestFill,
+    /// Scratch of [`Blend::Log`] (empty until it is asked for).
+    log_blend: LogBlendScratch,
 }
 
 /// A placed sample, as the splat reads it.
@@ -257,6 +260,7 @@ impl FastComposer {
             placed: Vec::new(),
             order: Vec::new(),
             order_tmp: Vec::new(),
+            log_blend: LogBlendScratch::default(),
             sorted: Vec::new(),
             nearest: super::nearest::NearestFill::default(),
         }
@@ -610,6 +614,12 @@ impl Composer for FastComposer {
         clock: &mut dyn Clock,
         out: &mut Composition,
     ) -> Result<(), ComposeError> {
+        if params.blend == Blend::Log {
+            let mut blend = std::mem::take(&mut self.log_blend);
+            let r = blend.compose(self, samples, params, clock, out);
+            self.log_blend = blend;
+            return r;
+        }
         check(samples, params)?;
         let res = params.face_res;
         self.prepare(res);
@@ -1861,6 +1871,12 @@ pub struct IncrementalComposer {
     since_rebuild: u32,
     /// Scratch: exact hits of the batch being splatted.
     exact: Vec<(u32, f32, Vec3)>,
+    /// [`Blend::Log`]: the log pass, kept up to date by the same deltas with
+    /// each radiance mapped by [`super::blend::to_log`] (`None` until the
+    /// log blend is asked for).
+    log: Option<Box<IncrementalComposer>>,
+    /// Scratch of [`Blend::Log`]: the log pass's composition and the restore.
+    log_blend: LogBlendScratch,
 }
 
 impl IncrementalComposer {
@@ -1904,6 +1920,25 @@ impl IncrementalComposer {
         clock: &mut dyn Clock,
         out: &mut Composition,
     ) -> Result<(), ComposeError> {
+        if params.blend == Blend::Log {
+            // Both passes incrementally, by the same batches.
+            let linear = ComposeParams { blend: Blend::Linear, ..*params };
+            let to_log =
+                |s: &[Sample]| -> Vec<Sample> { s.iter().map(|s| Sample { radiance: super::blend::to_log(s.radiance), ..*s }).collect() };
+            let mut log = self.log.take().unwrap_or_else(|| {
+                // From the batches held so far (none unless the blend changed).
+                let held = self.held.iter().map(|(k, s)| (*k, to_log(s))).collect();
+                Box::new(IncrementalComposer { inner: FastComposer::with_threads(self.inner.threads), held, ..Default::default() })
+            });
+            let log_delta = Delta { removed: delta.removed.clone(), added: delta.added.iter().map(|(k, s)| (*k, to_log(s))).collect() };
+            let linear_result = self.apply(delta, &linear, clock, out);
+            let log_result = log.apply(log_delta, &linear, clock, self.log_blend.log_out());
+            self.log = Some(log);
+            linear_result?;
+            log_result?;
+            self.log_blend.finish(clock, out);
+            return Ok(());
+        }
         for k in &delta.removed {
             if let Some(samples) = self.held.remove(k) {
                 if self.params == Some(*params) {

@@ -23,7 +23,11 @@
 //!   texels by a pyramid of nearest seeds (pulled up, pushed down:
 //!   [`FillMode`]), or by the reference's rule exactly through buckets of
 //!   samples ([`FillMode::Exact`], `nearest`).
+//!
+//! Either averages radiance ([`Blend::Linear`], the paper's) or log radiance
+//! with the energy restored per block ([`Blend::Log`], [`blend`]).
 
+pub mod blend;
 pub mod fast;
 mod nearest;
 pub mod reference;
@@ -55,6 +59,33 @@ pub struct ComposeParams {
     /// How the fast composer fills the texels no sample reached (the
     /// reference always searches every sample).
     pub fill: FillMode,
+    /// How the samples reaching a texel are averaged (both composers).
+    pub blend: Blend,
+}
+
+/// How the samples reaching a texel are averaged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Blend {
+    /// The paper's weighted mean of radiance.
+    #[default]
+    Linear,
+    /// The weighted mean of log radiance, each block of texels scaled to the
+    /// linear mean's energy there ([`blend`]): lower log error where views
+    /// overlap, about the same SH error, about three times the composition
+    /// time (docs/results.md).
+    Log,
+}
+
+impl Blend {
+    /// Its command-line name.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Blend::Linear => "linear",
+            Blend::Log => "log",
+        }
+    }
 }
 
 /// How [`fast::FastComposer`] fills the texels no sample reached.
@@ -157,6 +188,13 @@ pub enum ComposeError {
     /// The sharpness exponent is out of range.
     #[error("sharpness {0} is out of range (0 to 8)")]
     Sharpness(f32),
+}
+
+impl Default for Composition {
+    /// [`Composition::empty`].
+    fn default() -> Composition {
+        Composition::empty()
+    }
 }
 
 impl Composition {

@@ -12,7 +12,8 @@
 //!    direction seen many times) are averaged with the splat's weights
 //!    `r_i s_i`, so a fill never depends on which of them came first.
 
-use super::{check, coverage, for_window, place, sharpness_weight, ComposeError, ComposeParams, Composer, Composition, EXACT_HIT};
+use super::blend::LogBlendScratch;
+use super::{check, coverage, for_window, place, sharpness_weight, Blend, ComposeError, ComposeParams, Composer, Composition, EXACT_HIT};
 use crate::clock::{Clock, Lap, StageTimes};
 use crate::cubemap::{CubeGeometry, Cubemap};
 use crate::sampling::Sample;
@@ -40,13 +41,15 @@ pub struct ReferenceComposer {
     geometry: Option<CubeGeometry>,
     /// The fill rule ([`NearestFill::AverageTies`] unless a benchmark asks).
     fill: NearestFill,
+    /// Scratch of [`Blend::Log`] (empty until it is asked for).
+    log_blend: LogBlendScratch,
 }
 
 impl ReferenceComposer {
     /// A reference composer with the given fill rule.
     #[must_use]
     pub fn with_fill(fill: NearestFill) -> ReferenceComposer {
-        ReferenceComposer { geometry: None, fill }
+        ReferenceComposer { geometry: None, fill, log_blend: LogBlendScratch::default() }
     }
 }
 
@@ -58,6 +61,12 @@ impl Composer for ReferenceComposer {
         clock: &mut dyn Clock,
         out: &mut Composition,
     ) -> Result<(), ComposeError> {
+        if params.blend == Blend::Log {
+            let mut blend = std::mem::take(&mut self.log_blend);
+            let r = blend.compose(self, samples, params, clock, out);
+            self.log_blend = blend;
+            return r;
+        }
         check(samples, params)?;
         let res = params.face_res;
         if self.geometry.as_ref().is_none_or(|g| g.res != res) {
