@@ -56,24 +56,8 @@ fn render_then_unwrap_multi_view_with_json_report() {
     let sh = dir.path().join("sh.json");
     let view = |p: &(PathBuf, PathBuf)| format!("{}:{}", p.0.display(), p.1.display());
     let (va, vb, vc) = (view(&a), view(&b), view(&c));
-    let o = run(&[
-        "unwrap",
-        "--view",
-        &va,
-        "--view",
-        &vb,
-        "--view",
-        &vc,
-        "--policy",
-        "MV5",
-        "--out",
-        out.to_str().expect("utf-8"),
-        "--width",
-        "128",
-        "--sh",
-        sh.to_str().expect("utf-8"),
-        "--json",
-    ]);
+    let views = ["unwrap", "--view", &va, "--view", &vb, "--view", &vc, "--policy", "MV5", "--out", out.to_str().expect("utf-8"), "--json"];
+    let o = run(&[&views[..], &["--width", "128", "--sh", sh.to_str().expect("utf-8")]].concat());
     assert!(o.status.success(), "{}", text(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("coverage") && stdout.contains("splat"), "{stdout}");
@@ -90,22 +74,7 @@ fn render_then_unwrap_multi_view_with_json_report() {
     let shj: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sh).expect("sh file")).expect("sh json");
     assert_eq!(shj["coefficients"].as_array().map(Vec::len), Some(9));
     // The same views with the log blend: said in the report, a valid map.
-    let o = run(&[
-        "unwrap",
-        "--view",
-        &va,
-        "--view",
-        &vb,
-        "--view",
-        &vc,
-        "--policy",
-        "MV5",
-        "--blend",
-        "log",
-        "--out",
-        out.to_str().expect("utf-8"),
-        "--json",
-    ]);
+    let o = run(&[&views[..], &["--blend", "log"]].concat());
     assert!(o.status.success(), "{}", text(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("composer fast, blend log"), "{}", text(&o));
     assert_eq!(last_json(&o)["policy"]["blend"], "log");

@@ -98,22 +98,9 @@ impl LogBlendScratch {
     ) -> Result<(), ComposeError> {
         let linear = ComposeParams { blend: Blend::Linear, ..*params };
         inner.compose_into(samples, &linear, clock, out)?;
-        self.blend_into(inner, samples, params, clock, out)
-    }
-
-    /// The log pass and the restore over `out`, which must hold the linear
-    /// composition of `samples` with `params` (by `inner`'s algorithm).
-    /// It cannot fail where that composition succeeded: the log samples are
-    /// valid exactly where the samples are, and the parameters are the same.
-    fn blend_into(
-        &mut self,
-        inner: &mut dyn Composer,
-        samples: &[Sample],
-        params: &ComposeParams,
-        clock: &mut dyn Clock,
-        out: &mut Composition,
-    ) -> Result<(), ComposeError> {
-        let linear = ComposeParams { blend: Blend::Linear, ..*params };
+        // The log pass cannot fail where the linear one succeeded: the log
+        // samples are valid exactly where the samples are, and the
+        // parameters are the same.
         self.log_samples.clear();
         self.log_samples.extend(samples.iter().map(|s| Sample { radiance: to_log(s.radiance), ..*s }));
         inner.compose_into(&self.log_samples, &linear, clock, &mut self.log_out)?;
