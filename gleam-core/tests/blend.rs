@@ -138,8 +138,9 @@ fn log_blend_does_not_depend_on_the_composer_beyond_its_fill() {
 
 #[test]
 fn the_incremental_composer_can_switch_to_the_log_blend() {
-    // Linear first, then the log blend from the batches already held: the
-    // result must be the log blend of the live samples from scratch.
+    // Linear first, then the log blend from the batches already held, then
+    // linear and the log blend again: the result must be the log blend of
+    // the live samples from scratch.
     use gleam_core::compose::fast::{FastComposer, IncrementalComposer};
     use gleam_core::store::{Batch, SampleStore, StoreConfig};
     let dirs = fibonacci_sphere(600);
@@ -147,15 +148,16 @@ fn the_incremental_composer_can_switch_to_the_log_blend() {
     let mut inc = IncrementalComposer::new();
     let mut out = Composition::empty();
     let p = ComposeParams { fill: FillMode::Pyramid, ..params(16, Blend::Linear) };
-    for (step, chunk) in dirs.chunks(200).enumerate() {
+    for (step, chunk) in dirs.chunks(120).enumerate() {
         let now = step as i64 * 33;
         let samples = chunk.iter().map(|&d| Sample { timestamp_ms: now, source: step as u32, ..sample(d, contrasty(d)) }).collect();
         store.handle_batch(Batch { source: step as u32, timestamp_ms: now, samples }, now).expect("fresh batch");
-        let blend = if step < 2 { Blend::Linear } else { Blend::Log };
+        let blend = [Blend::Linear, Blend::Linear, Blend::Log, Blend::Linear, Blend::Log][step];
         inc.apply(inc.delta(&store, now), &ComposeParams { blend, ..p }, &mut NoClock, &mut out).expect("composes");
     }
     let mut live = Vec::new();
-    store.live_samples(66, &mut live);
+    store.live_samples(4 * 33, &mut live);
+    assert_eq!(live.len(), 600);
     let want = FastComposer::default().compose(&live, &ComposeParams { blend: Blend::Log, ..p }, &mut NoClock).expect("composes");
     for (a, b) in out.cubemap.texels.iter().zip(&want.cubemap.texels) {
         assert!((*a - *b).abs().max_element() <= 1e-4 * b.max_element().max(1e-3), "{a} against {b}");

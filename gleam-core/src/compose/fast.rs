@@ -1939,6 +1939,8 @@ impl IncrementalComposer {
             self.log_blend.finish(clock, out);
             return Ok(());
         }
+        // A log pass left from an earlier log blend would miss this delta.
+        self.log = None;
         for k in &delta.removed {
             if let Some(samples) = self.held.remove(k) {
                 if self.params == Some(*params) {
