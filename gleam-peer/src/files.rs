@@ -6,6 +6,7 @@
 use gleam_core::glam::Vec3;
 use gleam_core::sphere::EquirectMap;
 use gleam_core::view::{linear_from_srgb8, RgbImage, SanitizeReport, ViewError, ViewMeta};
+use std::collections::BTreeMap;
 use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
@@ -119,9 +120,9 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> FileError + '_ {
 ///
 /// Channel names compare without regard to case. Other channels (alpha,
 /// depth, other layers) are not read; the chroma of a luminance-chroma
-/// image (`Y`, `RY`, `BY`) is not either, with a warning. A choice other than the first part's
-/// unprefixed `R`, `G`, `B` is logged. Half, float and unsigned-integer
-/// samples are all widened to f32.
+/// image (`Y`, `RY`, `BY`) is not either, with a warning. A choice other
+/// than the first part's unprefixed `R`, `G`, `B` is logged. Half, float
+/// and unsigned-integer samples are all widened to f32.
 pub fn decode_exr(bytes: &[u8], path: &Path) -> Result<RgbImage, FileError> {
     use exr::prelude::{ReadChannels, ReadLayers};
     let img = exr::prelude::read()
@@ -199,38 +200,22 @@ struct ExrPick {
 /// The first `R`, `G`, `B` set, else the first `Y` channel, in the order
 /// [`decode_exr`] documents; `None` when the file has neither.
 fn pick_exr_channels(layers: &[exr::prelude::Layer<exr::prelude::AnyChannels<exr::prelude::FlatSamples>>]) -> Option<ExrPick> {
-    // (part, prefix, base name upper-cased, channel index), sorted by part
-    // and prefix: the empty prefix sorts first.
-    let mut named: Vec<(usize, String, String, usize)> = Vec::new();
+    // Channel sets by (part, prefix), in that order (the empty prefix sorts
+    // first); in each, the base names upper-cased, to the channel's index
+    // (the first of a name written twice in other cases).
+    let mut groups: BTreeMap<(usize, String), BTreeMap<String, usize>> = BTreeMap::new();
     for (part, l) in layers.iter().enumerate() {
         for (k, c) in l.channel_data.list.iter().enumerate() {
             let name = c.name.to_string();
-            let (prefix, base) = match name.rsplit_once('.') {
-                Some((p, b)) => (p.to_string(), b.to_ascii_uppercase()),
-                None => (String::new(), name.to_ascii_uppercase()),
-            };
-            named.push((part, prefix, base, k));
+            let (prefix, base) = name.rsplit_once('.').unwrap_or(("", &name));
+            groups.entry((part, prefix.to_string())).or_default().entry(base.to_ascii_uppercase()).or_insert(k);
         }
     }
-    named.sort_by(|a, b| (a.0, &a.1).cmp(&(b.0, &b.1)));
-    let find = |part: usize, prefix: &str, base: &str| named.iter().find(|n| n.0 == part && n.1 == prefix && n.2 == base).map(|n| n.3);
-    let groups: Vec<(usize, &str)> = {
-        let mut g: Vec<(usize, &str)> = named.iter().map(|n| (n.0, n.1.as_str())).collect();
-        g.dedup();
-        g
-    };
-    for &(part, prefix) in &groups {
-        if let (Some(r), Some(g), Some(b)) = (find(part, prefix, "R"), find(part, prefix, "G"), find(part, prefix, "B")) {
-            return Some(ExrPick { part, prefix: prefix.to_string(), channels: vec![r, g, b], chroma: false });
-        }
-    }
-    for &(part, prefix) in &groups {
-        if let Some(y) = find(part, prefix, "Y") {
-            let chroma = find(part, prefix, "RY").is_some() || find(part, prefix, "BY").is_some();
-            return Some(ExrPick { part, prefix: prefix.to_string(), channels: vec![y], chroma });
-        }
-    }
-    None
+    let pick = |(part, prefix): &(usize, String), channels, chroma| ExrPick { part: *part, prefix: prefix.clone(), channels, chroma };
+    groups
+        .iter()
+        .find_map(|(at, ch)| Some(pick(at, vec![*ch.get("R")?, *ch.get("G")?, *ch.get("B")?], false)))
+        .or_else(|| groups.iter().find_map(|(at, ch)| Some(pick(at, vec![*ch.get("Y")?], ch.contains_key("RY") || ch.contains_key("BY")))))
 }
 
 /// Reads a linear float image (`.exr` or `.hdr`) and sanitises it: NaN,
