@@ -69,6 +69,12 @@ pub fn to_log(u: Vec3) -> Vec3 {
     Vec3::new(f(u.x), f(u.y), f(u.z))
 }
 
+/// `s` with its radiance mapped by [`to_log`]: what the log pass composes.
+#[must_use]
+pub fn log_sample(s: &Sample) -> Sample {
+    Sample { radiance: to_log(s.radiance), ..*s }
+}
+
 /// `ln eps`.
 const LN_EPS: f32 = -13.815_511;
 
@@ -102,15 +108,15 @@ impl LogBlendScratch {
         // samples are valid exactly where the samples are, and the
         // parameters are the same.
         self.log_samples.clear();
-        self.log_samples.extend(samples.iter().map(|s| Sample { radiance: to_log(s.radiance), ..*s }));
+        self.log_samples.extend(samples.iter().map(log_sample));
         inner.compose_into(&self.log_samples, &linear, clock, &mut self.log_out)?;
         self.finish(clock, out);
         Ok(())
     }
 
     /// Where a composer that keeps its own log pass (the incremental one)
-    /// writes it: the composition of the samples with each radiance mapped
-    /// by [`to_log`], then [`LogBlendScratch::finish`].
+    /// writes it: the composition of the samples mapped by [`log_sample`],
+    /// then [`LogBlendScratch::finish`].
     pub(crate) fn log_out(&mut self) -> &mut Composition {
         &mut self.log_out
     }

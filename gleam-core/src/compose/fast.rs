@@ -1300,17 +1300,14 @@ impl FastComposer {
             if !sample_is_valid(s) {
                 continue;
             }
+            let r = s.reliability * sharpness_weight(s, res, params);
             if params.fill == FillMode::Exact {
-                self.nearest.srcs.push(super::nearest::Src {
-                    dir: s.dir,
-                    radiance: s.radiance,
-                    w: s.reliability * sharpness_weight(s, res, params),
-                });
+                self.nearest.srcs.push(super::nearest::Src::new(s, r));
             }
             if let Some(p) = place(s.dir, res) {
                 let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
                 self.order.push(((key as u64) << 32) | self.placed.len() as u64);
-                self.placed.push(Splat { p, r: s.reliability * sharpness_weight(s, res, params), radiance: s.radiance });
+                self.placed.push(Splat { p, r, radiance: s.radiance });
             }
         }
         radix_sort_by_texel(&mut self.order, &mut self.order_tmp, 6 * res * res);
@@ -1872,7 +1869,7 @@ pub struct IncrementalComposer {
     /// Scratch: exact hits of the batch being splatted.
     exact: Vec<(u32, f32, Vec3)>,
     /// [`Blend::Log`]: the log pass, kept up to date by the same deltas with
-    /// each radiance mapped by [`super::blend::to_log`] (`None` until the
+    /// each sample mapped by [`super::blend::log_sample`] (`None` until the
     /// log blend is asked for).
     log: Option<Box<IncrementalComposer>>,
     /// Scratch of [`Blend::Log`]: the log pass's composition and the restore.
@@ -1923,8 +1920,7 @@ impl IncrementalComposer {
         if params.blend == Blend::Log {
             // Both passes incrementally, by the same batches.
             let linear = ComposeParams { blend: Blend::Linear, ..*params };
-            let to_log =
-                |s: &[Sample]| -> Vec<Sample> { s.iter().map(|s| Sample { radiance: super::blend::to_log(s.radiance), ..*s }).collect() };
+            let to_log = |s: &[Sample]| -> Vec<Sample> { s.iter().map(super::blend::log_sample).collect() };
             let mut log = self.log.take().unwrap_or_else(|| {
                 // From the batches held so far (none unless the blend changed).
                 let held = self.held.iter().map(|(k, s)| (*k, to_log(s))).collect();
@@ -2035,8 +2031,7 @@ impl IncrementalComposer {
             // The held samples in batch order: the order the same samples
             // would be composed in from scratch.
             for s in self.held.values().flatten().filter(|s| sample_is_valid(s)) {
-                let w = s.reliability * sharpness_weight(s, res, params);
-                self.inner.nearest.srcs.push(super::nearest::Src { dir: s.dir, radiance: s.radiance, w });
+                self.inner.nearest.srcs.push(super::nearest::Src::new(s, s.reliability * sharpness_weight(s, res, params)));
             }
         }
         self.inner.finish(out, res, params.fill, covered, [splat_ms, resolve_ms], false, &mut lap);

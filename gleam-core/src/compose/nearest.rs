@@ -37,6 +37,7 @@
 
 use super::place;
 use crate::cubemap::Face;
+use crate::sampling::Sample;
 use glam::{DVec3, DVec4, Vec3, Vec4};
 
 /// Leaf buckets are this many texels on a side.
@@ -82,6 +83,13 @@ pub(crate) struct Src {
     pub radiance: Vec3,
     /// Its weight `r_i s_i`, as the splat computes it.
     pub w: f32,
+}
+
+impl Src {
+    /// Sample `s` with its weight `w` (`r_i s_i`, the splat's).
+    pub(crate) fn new(s: &Sample, w: f32) -> Src {
+        Src { dir: s.dir, radiance: s.radiance, w }
+    }
 }
 
 /// The buckets and scratch of the exact fill, kept between compositions.
