@@ -163,3 +163,15 @@ fn the_incremental_composer_can_switch_to_the_log_blend() {
         assert!((*a - *b).abs().max_element() <= 1e-4 * b.max_element().max(1e-3), "{a} against {b}");
     }
 }
+
+#[test]
+fn blends_parse_by_name_and_a_bad_name_lists_them_all() {
+    for b in Blend::ALL {
+        assert_eq!(b.name().parse::<Blend>(), Ok(b));
+    }
+    let msg = "median".parse::<Blend>().expect_err("no such blend").to_string();
+    assert!(msg.starts_with("no blend `median`"), "{msg}");
+    for b in Blend::ALL {
+        assert!(msg.contains(b.name()), "{msg} does not list {}", b.name());
+    }
+}

@@ -41,12 +41,6 @@ enum FillArg {
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
-enum BlendArg {
-    Linear,
-    Log,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
 enum ReliabilityArg {
     Paper,
     PoseSensitivity,
@@ -97,8 +91,8 @@ struct PolicyArgs {
     fill: Option<FillArg>,
     /// How the samples reaching a texel are averaged: linear (the paper's) or log (log radiance, each block's
     /// energy kept: lower log error where views overlap, about three times the composition time; docs/results.md).
-    #[arg(long, value_enum)]
-    blend: Option<BlendArg>,
+    #[arg(long)]
+    blend: Option<Blend>,
 }
 
 impl PolicyArgs {
@@ -170,10 +164,7 @@ impl PolicyArgs {
             };
         }
         if let Some(v) = self.blend {
-            p.blend = match v {
-                BlendArg::Linear => Blend::Linear,
-                BlendArg::Log => Blend::Log,
-            };
+            p.blend = v;
         }
         p.validate()?;
         let c = match self.composer {

@@ -3,7 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use gleam_core::capture::PoseError;
-use gleam_core::compose::ComposerKind;
+use gleam_core::compose::{Blend, ComposerKind};
 use gleam_core::metrics::{GroundTruth, COMPARISON_WIDTH};
 use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
@@ -47,8 +47,8 @@ struct ClassroomArgs {
     #[arg(long)]
     face_res: Option<usize>,
     /// How every peer averages the samples reaching a texel: linear (the default) or log.
-    #[arg(long, value_enum)]
-    blend: Option<BlendArg>,
+    #[arg(long)]
+    blend: Option<Blend>,
     /// Compose as soon as samples arrive, at most once per this many ms (default: at each update interval).
     #[arg(long)]
     on_arrival_ms: Option<u64>,
@@ -122,24 +122,6 @@ enum FillArg {
     Local,
     /// The reference's nearest-sample fill, exactly.
     Exact,
-}
-
-/// How the samples reaching a texel are averaged (`--blend`).
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum BlendArg {
-    /// The paper's weighted mean of radiance.
-    Linear,
-    /// The weighted mean of log radiance, each block's energy kept.
-    Log,
-}
-
-impl From<BlendArg> for gleam_core::compose::Blend {
-    fn from(b: BlendArg) -> Self {
-        match b {
-            BlendArg::Linear => gleam_core::compose::Blend::Linear,
-            BlendArg::Log => gleam_core::compose::Blend::Log,
-        }
-    }
 }
 
 /// A sample order by its name (`--order`).
@@ -260,8 +242,8 @@ enum Command {
         #[arg(long, value_enum)]
         fill: Option<FillArg>,
         /// How the samples reaching a texel are averaged, both composers: linear (the default) or log.
-        #[arg(long, value_enum)]
-        blend: Option<BlendArg>,
+        #[arg(long)]
+        blend: Option<Blend>,
         /// Sample order under the budget: centre-first, stratified or pooled (overrides the preset's).
         #[arg(long, value_parser = parse_order)]
         order: Option<SampleOrder>,
@@ -408,7 +390,7 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
         cfg.policy.face_res = r;
     }
     if let Some(b) = a.blend {
-        cfg.policy.blend = b.into();
+        cfg.policy.blend = b;
     }
     cfg.compose_on_arrival = a.on_arrival_ms.map(std::time::Duration::from_millis);
     cfg.frame_size = a.frame_size;
@@ -435,7 +417,7 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
             Some(g) => format!("composed on arrival, at most every {} ms", g.as_millis()),
             None => format!("composed every {} ms", p.update_interval_ms),
         },
-        if p.blend == gleam_core::compose::Blend::Log { ", log blend" } else { "" },
+        if p.blend == Blend::Log { ", log blend" } else { "" },
         r.composer,
         r.duration_s,
         if r.dynamic { ", lamp off at 40 % and on at 70 %" } else { "" }
@@ -630,7 +612,7 @@ fn main() -> Result<()> {
                 p.order = v;
             }
             if let Some(v) = blend {
-                p.blend = v.into();
+                p.blend = v;
             }
             p.validate()?;
             let mut rows = Vec::new();

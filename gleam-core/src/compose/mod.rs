@@ -78,6 +78,9 @@ pub enum Blend {
 }
 
 impl Blend {
+    /// Every blend, the default first.
+    pub const ALL: [Blend; 2] = [Blend::Linear, Blend::Log];
+
     /// Its command-line name.
     #[must_use]
     pub fn name(self) -> &'static str {
@@ -85,6 +88,23 @@ impl Blend {
             Blend::Linear => "linear",
             Blend::Log => "log",
         }
+    }
+}
+
+/// Why a blend's name was refused.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BlendNameError {
+    /// No blend has that name.
+    #[error("no blend `{0}`; the blends are linear, log")]
+    Unknown(String),
+}
+
+impl std::str::FromStr for Blend {
+    type Err = BlendNameError;
+
+    /// The blend of that name ([`Blend::name`]).
+    fn from_str(name: &str) -> Result<Blend, BlendNameError> {
+        Blend::ALL.into_iter().find(|b| b.name() == name).ok_or_else(|| BlendNameError::Unknown(name.to_string()))
     }
 }
 
