@@ -71,10 +71,10 @@ fn bin_cells(views: &[(&RgbImage, &ViewMeta)], width: usize, offset: f32, rays: 
         let (x0, x1, y0, y1) = probe_bounds(meta);
         for j in y0..y1 {
             for i in x0..x1 {
-                let d = meta.ray_world(i as f64 + 0.5, j as f64 + 0.5);
-                let Some(hit) = intersect_sphere(meta.translation, d, meta.probe_center, meta.probe_radius) else {
+                let centre = meta.ray_world(i as f64 + 0.5, j as f64 + 0.5);
+                if intersect_sphere(meta.translation, centre, meta.probe_center, meta.probe_radius).is_none() {
                     continue;
-                };
+                }
                 let p = image.get(i, j);
                 if !p.is_finite() || p.min_element() < 0.0 {
                     continue;
@@ -87,10 +87,6 @@ fn bin_cells(views: &[(&RgbImage, &ViewMeta)], width: usize, offset: f32, rays: 
                     sum[cj * width + ci] += p.as_dvec3();
                     count[cj * width + ci] += 1;
                 };
-                if rays == 1 {
-                    add(reflect64(d, hit.normal).normalize().as_vec3());
-                    continue;
-                }
                 for t in 0..rays {
                     for s in 0..rays {
                         let x = i as f64 + (s as f64 + 0.5) / rays as f64;
