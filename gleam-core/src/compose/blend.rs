@@ -58,6 +58,11 @@ pub struct LogBlendScratch {
     solid_angle: Vec<f64>,
     /// The resolution of `solid_angle` (0 before the first use).
     solid_res: usize,
+    /// Per block of the row of blocks being restored: (linear energy, log
+    /// blend's energy), kept so that a composition allocates nothing.
+    energy: Vec<(DVec3, DVec3)>,
+    /// Per block of that row: the per-channel scale.
+    scale: Vec<Vec3>,
 }
 
 /// `ln(1 + u / eps)`, per channel. `u` must be finite and non-negative (a
@@ -148,8 +153,9 @@ impl LogBlendScratch {
         // Row by row (memory order), each row's segments summed into its
         // block's accumulators: per block, (linear energy, log energy).
         let blocks = res.div_ceil(ENERGY_BLOCK);
-        let mut energy = vec![(DVec3::ZERO, DVec3::ZERO); blocks];
-        let mut scale = vec![Vec3::ONE; blocks];
+        let (energy, scale) = (&mut self.energy, &mut self.scale);
+        energy.resize(blocks, (DVec3::ZERO, DVec3::ZERO));
+        scale.resize(blocks, Vec3::ONE);
         for face in 0..6 {
             for bj in (0..res).step_by(ENERGY_BLOCK) {
                 let rows = bj..(bj + ENERGY_BLOCK).min(res);
@@ -166,7 +172,7 @@ impl LogBlendScratch {
                     }
                 }
                 let ratio = |l: f64, g: f64| if g > 0.0 { l / g } else { 1.0 };
-                for (s, (l, q)) in scale.iter_mut().zip(&energy) {
+                for (s, (l, q)) in scale.iter_mut().zip(energy.iter()) {
                     *s = DVec3::new(ratio(l.x, q.x), ratio(l.y, q.y), ratio(l.z, q.z)).as_vec3();
                 }
                 for j in rows {
