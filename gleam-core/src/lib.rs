@@ -13,6 +13,7 @@
 //! * [`view`]: a view's image and metadata (parsing and validation).
 //! * [`reliability`]: reliability models (the paper's and ours).
 //! * [`sampling`]: pixels on the probe to radiance samples.
+//! * [`declip`]: clipped light recovered from its halo, before sampling.
 //! * [`scene`]: scene-driven plans: compute only what the scene can show.
 //! * [`store`]: the sample store (age, capacity, per source).
 //! * [`compose`]: the reference and fast composers.
@@ -32,6 +33,7 @@ pub mod capture;
 pub mod clock;
 pub mod compose;
 pub mod cubemap;
+pub mod declip;
 pub mod estimate;
 pub mod geom;
 pub mod light;

@@ -11,6 +11,7 @@
 //! | MV5 | 2000 | 200  | 64  |
 
 use crate::compose::{Blend, ComposeParams, FillMode, MAX_FACE_RES};
+use crate::declip::ClipMode;
 use crate::reliability::Reliability;
 use crate::sampling::{SampleOrder, SamplingOptions, SourceId};
 use crate::store::StoreConfig;
@@ -44,6 +45,9 @@ pub struct Policy {
     /// How the samples reaching a texel are averaged.
     #[serde(default)]
     pub blend: Blend,
+    /// What a clipped pixel's value stands for ([`crate::declip`]).
+    #[serde(default)]
+    pub clip: ClipMode,
 }
 
 /// Why a policy was rejected.
@@ -89,13 +93,14 @@ impl Policy {
             update_interval_ms: 33,
             fill: FillMode::default(),
             blend: Blend::default(),
+            clip: ClipMode::default(),
         }
     }
 
     /// The sampling options of a frame from `source` under this policy.
     #[must_use]
     pub fn sampling(&self, source: SourceId) -> SamplingOptions {
-        SamplingOptions { budget: self.samples_per_list, order: self.order, reliability: self.reliability, source }
+        SamplingOptions { budget: self.samples_per_list, order: self.order, reliability: self.reliability, source, clip: self.clip }
     }
 
     /// The named preset (case-insensitive).

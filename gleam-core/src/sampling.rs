@@ -7,6 +7,7 @@
 //! (`cos theta = -d . n`), is 0 at the ball's centre and approaches pi at
 //! the rim.
 
+use crate::declip::{ClipMode, Recovered, RecoveryStats, Region};
 use crate::geom::{angle_between, intersect_sphere, reflect64};
 use crate::reliability::Reliability;
 use crate::view::{RgbImage, ViewMeta};
@@ -36,7 +37,9 @@ pub struct Sample {
     pub timestamp_ms: i64,
     /// Which source captured it.
     pub source: SourceId,
-    /// The pixel was clipped: `radiance` is only a lower bound.
+    /// The pixel was clipped: it recorded only a lower bound. `radiance` is
+    /// that bound, or an estimate above it recovered from the clipped
+    /// region's halo ([`crate::declip`], [`SamplingOptions::clip`]).
     pub clipped: bool,
 }
 
@@ -114,6 +117,9 @@ pub struct SamplingOptions {
     pub reliability: Reliability,
     /// Source id written into every sample.
     pub source: SourceId,
+    /// What a clipped pixel's value stands for: its bound, or light
+    /// recovered from the halo round its clipped region.
+    pub clip: ClipMode,
 }
 
 /// What a sampling pass saw.
@@ -133,6 +139,9 @@ pub struct SamplingStats {
     /// no sample. Zero for the other orders, whose untaken pixels are
     /// `footprint - emitted - rejected_bad_value`.
     pub unpooled: usize,
+    /// What recovering the clipped pixels did ([`ClipMode::Halo`]; all zero
+    /// for [`ClipMode::Bound`] and for images with nothing clipped).
+    pub clip_recovery: RecoveryStats,
 }
 
 /// Errors of [`sample_view`].
@@ -223,6 +232,9 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
     let (pcx, pcy) = if centre_cam.z > 0.0 { k.project(centre_cam) } else { (k.cx, k.cy) };
     let mut stats = SamplingStats::default();
     let mut cands = Vec::new();
+    let bw = x1 - x0;
+    // The ball's pixels in the box, for the clipped regions' halos.
+    let mut on_ball = vec![false; if options.clip == ClipMode::Halo && !image.clipped.is_empty() { bw * (y1 - y0) } else { 0 }];
     for j in y0..y1 {
         for i in x0..x1 {
             let (x, y) = (i as f64 + 0.5, j as f64 + 0.5);
@@ -230,6 +242,9 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
             let Some(hit) = intersect_sphere(meta.translation, d, meta.probe_center, meta.probe_radius) else {
                 continue;
             };
+            if let Some(b) = on_ball.get_mut((j - y0) * bw + (i - x0)) {
+                *b = true;
+            }
             stats.footprint += 1;
             let idx = j * k.width + i;
             let p = image.pixels[idx];
@@ -264,8 +279,14 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
         _ => 1.0,
     };
     let dev_floor = deviation_floor(meta);
+    let recovered = (!on_ball.is_empty() && cands.iter().any(|c| image.is_clipped(c.index))).then(|| {
+        let r = crate::declip::recover(image, Region { x0, x1, y0, y1 }, &on_ball);
+        stats.clip_recovery = r.stats;
+        r
+    });
+    let pixels = Pixels { image, recovered: recovered.as_ref() };
     if options.order == SampleOrder::Pooled && cands.len() > options.budget && options.budget > 0 {
-        let samples = pooled(image, meta, options, &mut cands, (x0, x1, y0, y1), dev_floor, &mut stats);
+        let samples = pooled(&pixels, meta, options, &mut cands, (x0, x1, y0, y1), dev_floor, &mut stats);
         stats.emitted = samples.len();
         return Ok((samples, stats));
     }
@@ -281,7 +302,7 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
             stats.clipped += usize::from(clipped);
             Sample {
                 dir: c.dir,
-                radiance: image.pixels[c.index],
+                radiance: pixels.get(c.index),
                 reliability: options.reliability.score(c.dev, dev_floor),
                 footprint_sr: (c.footprint * thinning).clamp(1e-12, 4.0 * std::f32::consts::PI),
                 timestamp_ms: meta.timestamp_ms,
@@ -297,8 +318,27 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
 /// [`SampleOrder::Pooled`]: the first `options.budget` of `cands` in
 /// stratified order, each with the ball pixels nearest it pooled in
 /// (`cands` holds more than the budget; `bounds` is the box they lie in).
+/// The values of an image's pixels, its clipped ones recovered when
+/// [`ClipMode::Halo`] found something to recover.
+struct Pixels<'a> {
+    /// The image as given.
+    image: &'a RgbImage,
+    /// The probe's box with the clipped pixels raised, if any were.
+    recovered: Option<&'a Recovered>,
+}
+
+impl Pixels<'_> {
+    /// The value of pixel `index` (a ball pixel: inside the probe's box).
+    fn get(&self, index: usize) -> Vec3 {
+        match self.recovered {
+            Some(r) if self.image.is_clipped(index) => r.get(index % self.image.width, index / self.image.width),
+            _ => self.image.pixels[index],
+        }
+    }
+}
+
 fn pooled(
-    image: &RgbImage,
+    pixels: &Pixels<'_>,
     meta: &ViewMeta,
     options: &SamplingOptions,
     cands: &mut [Candidate],
@@ -388,7 +428,7 @@ fn pooled(
             continue;
         }
         let w = f64::from(c.footprint);
-        let px = image.pixels[c.index];
+        let px = pixels.get(c.index);
         let lw = w * f64::from(crate::geom::luminance(px).max(0.0));
         let e = &mut sums[p as usize];
         e.radiance += px.as_dvec3() * w;
@@ -397,7 +437,7 @@ fn pooled(
         e.lum_reliability += f64::from(options.reliability.score(c.dev, dev_floor)) * lw;
         e.lum += lw;
         e.footprint += w;
-        e.clipped |= image.is_clipped(c.index);
+        e.clipped |= pixels.image.is_clipped(c.index);
     }
     cands[..taken]
         .iter()
@@ -410,7 +450,7 @@ fn pooled(
                 let reliability = if e.lum > 0.0 { (e.lum_reliability / e.lum) as f32 } else { own };
                 ((e.radiance / e.footprint).as_vec3(), dir, reliability.max(crate::reliability::MIN_RELIABILITY))
             } else {
-                (image.pixels[c.index], c.dir, own)
+                (pixels.get(c.index), c.dir, own)
             };
             Sample {
                 dir,

@@ -45,7 +45,13 @@ fn view(az: f64, el: f64, dist: f64, w: usize, h: usize, fov: f64, radius: f64) 
 }
 
 fn opts() -> SamplingOptions {
-    SamplingOptions { budget: usize::MAX, order: SampleOrder::Stratified, reliability: Reliability::Paper, source: 1 }
+    SamplingOptions {
+        budget: usize::MAX,
+        order: SampleOrder::Stratified,
+        reliability: Reliability::Paper,
+        source: 1,
+        clip: Default::default(),
+    }
 }
 
 // ---- Reliability -------------------------------------------------------

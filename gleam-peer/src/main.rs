@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use gleam_core::compose::{Blend, ComposerKind, FillMode};
+use gleam_core::declip::ClipMode;
 use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
@@ -93,6 +94,10 @@ struct PolicyArgs {
     /// energy kept: lower log error where views overlap, about three times the composition time; docs/results.md).
     #[arg(long)]
     blend: Option<Blend>,
+    /// What a clipped pixel of an 8-bit view stands for: halo (the default: its light recovered from the pixels
+    /// round its clipped region) or bound (the clip level, a lower bound; docs/results.md).
+    #[arg(long)]
+    clip: Option<ClipMode>,
 }
 
 impl PolicyArgs {
@@ -110,6 +115,7 @@ impl PolicyArgs {
             ("--order", self.order.is_some()),
             ("--fill", self.fill.is_some()),
             ("--blend", self.blend.is_some()),
+            ("--clip", self.clip.is_some()),
         ];
         flags.into_iter().filter(|(_, given)| *given).map(|(name, _)| name).collect()
     }
@@ -165,6 +171,9 @@ impl PolicyArgs {
         }
         if let Some(v) = self.blend {
             p.blend = v;
+        }
+        if let Some(v) = self.clip {
+            p.clip = v;
         }
         p.validate()?;
         let c = match self.composer {

@@ -259,13 +259,14 @@ pub fn format_report(r: &UnwrapReport) -> String {
     let p = &r.policy;
     let _ = writeln!(
         s,
-        "policy: {} samples/list, age {} ms, face {} px, radius {} texels, reliability {}, order {}; composer {}, blend {}",
+        "policy: {} samples/list, age {} ms, face {} px, radius {} texels, reliability {}, order {}, clipped pixels: {}; composer {}, blend {}",
         p.samples_per_list,
         p.max_age_ms,
         p.face_res,
         p.radius,
         p.reliability.name(),
         p.order.name(),
+        p.clip.name(),
         r.composer,
         p.blend.name()
     );
@@ -279,6 +280,17 @@ pub fn format_report(r: &UnwrapReport) -> String {
             v.sampling.clipped,
             v.sanitized.total()
         );
+        let cr = &v.sampling.clip_recovery;
+        if cr.regions > 0 {
+            let _ = writeln!(
+                s,
+                "view {k}: {} clipped regions (per channel), {} recovered from their halo ({} pixel channels raised), {} left at the clip level",
+                cr.regions,
+                cr.regions - cr.at_bound,
+                cr.raised,
+                cr.at_bound
+            );
+        }
         if v.sampling.unpooled > 0 {
             let _ = writeln!(s, "view {k}: {} ball pixels joined no pooled sample (not connected to a taken pixel)", v.sampling.unpooled);
         }

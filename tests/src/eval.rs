@@ -131,6 +131,7 @@ pub fn evaluate(
                     order: policy.order,
                     reliability: policy.reliability,
                     source: 0,
+                    clip: policy.clip,
                 },
             )
             .map(|(_, s)| s.footprint)
@@ -201,11 +202,16 @@ pub struct ClippedEnergy {
     pub clipped_ratio: f64,
     /// The same ratio over the pixels not clipped (1 up to quantisation).
     pub unclipped_ratio: f64,
+    /// `sum L_halo Omega / sum L_8bit Omega` over the clipped pixels, with
+    /// `L_halo` their light recovered from the halo
+    /// ([`gleam_core::declip`]): how much of `clipped_ratio` it restores.
+    pub recovered_ratio: f64,
 }
 
 /// [`ClippedEnergy`] of `n` ring views of `env`: rendered twice from the same
 /// poses, HDR and 8-bit auto-exposed ([`render_views`]), every ball pixel
-/// sampled from both, pixel for pixel.
+/// sampled from both, pixel for pixel (the 8-bit views twice: clipped
+/// pixels at their bound, and recovered from their halo).
 pub fn clipped_energy(env: &EquirectMap, n: usize) -> anyhow::Result<ClippedEnergy> {
     let hdr = render_views(env, n, CaptureKind::Hdr, None, 1);
     let ldr = render_views(env, n, CaptureKind::Ldr, None, 1);
@@ -214,14 +220,23 @@ pub fn clipped_energy(env: &EquirectMap, n: usize) -> anyhow::Result<ClippedEner
         order: gleam_core::sampling::SampleOrder::Stratified,
         reliability: Default::default(),
         source: 0,
+        clip: gleam_core::declip::ClipMode::Bound,
     };
-    let mut e = ClippedEnergy { pixels: 0, clipped: 0, clipped_share: 0.0, clipped_ratio: 0.0, unclipped_ratio: 0.0 };
-    let (mut all_h, mut clip_h, mut clip_l, mut rest_l) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let halo = gleam_core::sampling::SamplingOptions { clip: gleam_core::declip::ClipMode::Halo, ..opts };
+    let mut e = ClippedEnergy { pixels: 0, clipped: 0, clipped_share: 0.0, clipped_ratio: 0.0, unclipped_ratio: 0.0, recovered_ratio: 0.0 };
+    let (mut all_h, mut clip_h, mut clip_l, mut rest_l, mut clip_r) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for (h, l) in hdr.iter().zip(&ldr) {
         let (hs, _) = gleam_core::sampling::sample_view(&h.image, &h.meta, &opts)?;
         let (ls, _) = gleam_core::sampling::sample_view(&l.image, &l.meta, &opts)?;
-        anyhow::ensure!(hs.len() == ls.len(), "the HDR and 8-bit views gave {} and {} samples", hs.len(), ls.len());
-        for (a, b) in hs.iter().zip(&ls) {
+        let (rs, _) = gleam_core::sampling::sample_view(&l.image, &l.meta, &halo)?;
+        anyhow::ensure!(
+            hs.len() == ls.len() && ls.len() == rs.len(),
+            "the HDR and 8-bit views gave {}, {} and {} samples",
+            hs.len(),
+            ls.len(),
+            rs.len()
+        );
+        for ((a, b), r) in hs.iter().zip(&ls).zip(&rs) {
             // The same pixel of both: the same reflected direction.
             anyhow::ensure!(a.dir == b.dir, "the HDR and 8-bit samples disagree: {} against {}", a.dir, b.dir);
             let w = f64::from(a.footprint_sr);
@@ -232,6 +247,7 @@ pub fn clipped_energy(env: &EquirectMap, n: usize) -> anyhow::Result<ClippedEner
                 e.clipped += 1;
                 clip_h += lh;
                 clip_l += ll;
+                clip_r += w * f64::from(r.radiance.element_sum());
             } else {
                 rest_l += ll;
             }
@@ -241,6 +257,7 @@ pub fn clipped_energy(env: &EquirectMap, n: usize) -> anyhow::Result<ClippedEner
     e.clipped_share = ratio(clip_h, all_h);
     e.clipped_ratio = ratio(clip_h, clip_l);
     e.unclipped_ratio = ratio(all_h - clip_h, rest_l);
+    e.recovered_ratio = ratio(clip_r, clip_l);
     Ok(e)
 }
 

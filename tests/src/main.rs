@@ -4,6 +4,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use gleam_core::capture::PoseError;
 use gleam_core::compose::{Blend, ComposerKind};
+use gleam_core::declip::ClipMode;
 use gleam_core::metrics::{GroundTruth, COMPARISON_WIDTH};
 use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
@@ -244,6 +245,9 @@ enum Command {
         /// How the samples reaching a texel are averaged, both composers: linear (the default) or log.
         #[arg(long)]
         blend: Option<Blend>,
+        /// What a clipped pixel of an 8-bit view stands for: halo (the default: recovered from its halo) or bound.
+        #[arg(long)]
+        clip: Option<ClipMode>,
         /// Sample order under the budget: centre-first, stratified or pooled (overrides the preset's).
         #[arg(long, value_parser = parse_order)]
         order: Option<SampleOrder>,
@@ -582,6 +586,7 @@ fn main() -> Result<()> {
             face_res,
             fill,
             blend,
+            clip,
             order,
             plain_offset,
             plain_footprint,
@@ -613,6 +618,9 @@ fn main() -> Result<()> {
             }
             if let Some(v) = blend {
                 p.blend = v;
+            }
+            if let Some(v) = clip {
+                p.clip = v;
             }
             p.validate()?;
             let mut rows = Vec::new();
@@ -695,14 +703,16 @@ fn main() -> Result<()> {
         }
         Command::ClippedEnergy { sweep: Sweep { maps_dir, maps, views } } => {
             let loaded = load_all(&maps_dir, &maps)?;
-            println!("| map | views | ball pixels | clipped | clipped share of the HDR energy | HDR / 8-bit energy, clipped | HDR / 8-bit energy, not clipped |");
-            println!("|---|---|---|---|---|---|---|");
+            println!(
+                "| map | views | ball pixels | clipped | clipped share of the HDR energy | HDR / 8-bit energy, clipped | recovered from the halo / 8-bit, clipped | HDR / 8-bit energy, not clipped |"
+            );
+            println!("|---|---|---|---|---|---|---|---|");
             for (name, (_, map)) in &loaded {
                 for &n in &views {
                     let e = gleam_sim::eval::clipped_energy(map, n)?;
                     println!(
-                        "| {name} | {n} | {} | {} | {:.3} | {:.2} | {:.3} |",
-                        e.pixels, e.clipped, e.clipped_share, e.clipped_ratio, e.unclipped_ratio
+                        "| {name} | {n} | {} | {} | {:.3} | {:.2} | {:.2} | {:.3} |",
+                        e.pixels, e.clipped, e.clipped_share, e.clipped_ratio, e.recovered_ratio, e.unclipped_ratio
                     );
                 }
             }
