@@ -4,7 +4,9 @@
 //! (sky, sun, floor) at the policy's budget, one view for SV and two for the
 //! MV policies, as in the paper's evaluation. `cargo bench -p gleam-core
 //! --bench compose` prints each time; docs/results.md quotes the ratios.
-//! Pass a filter to run a subset, e.g. `-- compose/fast/SV`.
+//! Pass a filter to run a subset, e.g. `-- compose/fast/SV`. The group
+//! `sampling` times sampling an 8-bit view with and without the halo
+//! recovery of its clipped pixels.
 
 use criterion::measurement::WallTime;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
@@ -235,6 +237,24 @@ fn bench(c: &mut Criterion) {
         g.bench_function("FootprintFitter::fit (the plan)", |b| b.iter(|| black_box(fitter.fit(black_box(&pooled_samples)))));
         let mut voronoi = gleam_core::scene::ShFitter::new();
         g.bench_function("ShFitter::fit (Voronoi, before)", |b| b.iter(|| black_box(voronoi.fit(black_box(&pooled_samples)))));
+        g.finish();
+    }
+
+    // Sampling an 8-bit view whose sun and sky clip, under the SV budget:
+    // clipped pixels at their bound (the baseline) and recovered from their
+    // halo (the default), same view, same run.
+    {
+        let meta = ViewMeta::looking_at_probe(640, 480, 60.0, DVec3::ZERO, 0.03, 30.0, 20.0, 0.4);
+        let cap = capture(&env, &meta, &CaptureOptions { ldr_exposure: Some(1.5), ..CaptureOptions::default() });
+        let policy = Policy::preset("SV").expect("preset");
+        let mut g = c.benchmark_group("sampling");
+        g.sample_size(20);
+        for clip in [gleam_core::declip::ClipMode::Bound, gleam_core::declip::ClipMode::Halo] {
+            let opts = gleam_core::sampling::SamplingOptions { clip, ..policy.sampling(0) };
+            let (_, st) = sample_view(&cap.image, &meta, &opts).expect("sizes match");
+            let id = format!("8-bit 640x480/{}/{} ball px, {} clipped", clip.name(), st.footprint, st.clipped);
+            g.bench_function(id, |b| b.iter(|| black_box(sample_view(black_box(&cap.image), &meta, &opts).expect("sizes match"))));
+        }
         g.finish();
     }
 

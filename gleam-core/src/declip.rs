@@ -211,14 +211,34 @@ pub fn recover(image: &RgbImage, region: Region, inside: &[bool]) -> Recovered {
     let mut stack = Vec::new();
     let mut members = Vec::new();
     let (mut halo, mut ring) = (Vec::new(), Vec::new());
-    let neighbours = |p: usize, r: i64| {
-        let (x, y) = ((p % bw) as i64, (p / bw) as i64);
-        (-r..=r).flat_map(move |dy| (-r..=r).map(move |dx| (dx, dy))).filter_map(move |(dx, dy)| {
-            let (a, b) = (x + dx, y + dy);
-            ((dx, dy) != (0, 0) && a >= 0 && b >= 0 && a < bw as i64 && b < bh as i64)
-                .then(|| (b as usize * bw + a as usize, dx.abs().max(dy.abs()) as u8, dx.abs() + dy.abs() == 1))
-        })
+    // The 5x5 neighbourhood's offsets, each with its Chebyshev distance
+    // and whether it is one of the four nearest.
+    const OFFSETS: [(i8, i8, u8, bool); 24] = {
+        let mut t = [(0i8, 0i8, 0u8, false); 24];
+        let mut n = 0;
+        let mut dy = -2i8;
+        while dy <= 2 {
+            let mut dx = -2i8;
+            while dx <= 2 {
+                if dx != 0 || dy != 0 {
+                    let d = if dx.abs() > dy.abs() { dx.abs() } else { dy.abs() };
+                    t[n] = (dx, dy, d as u8, dx.abs() + dy.abs() == 1);
+                    n += 1;
+                }
+                dx += 1;
+            }
+            dy += 1;
+        }
+        t
     };
+    // The pixel `(dx, dy)` from `(x, y)` (pixel `p`), if within the box.
+    let step = |p: usize, (x, y): (usize, usize), dx: i8, dy: i8| -> Option<usize> {
+        let (a, b) = (x.wrapping_add_signed(isize::from(dx)), y.wrapping_add_signed(isize::from(dy)));
+        (a < bw && b < bh).then(|| p.wrapping_add_signed(isize::from(dy) * bw as isize + isize::from(dx)))
+    };
+    let first_ring: Vec<(i8, i8)> = OFFSETS.iter().filter(|o| o.2 == 1).map(|o| (o.0, o.1)).collect();
+    let mut touched = Vec::new();
+    let mut covered = Vec::new();
     let mut next_id = 0u32;
     for ch in 0..3 {
         let at_level = |p: usize| clipped[p] && original[p][ch] >= level;
@@ -235,45 +255,55 @@ pub fn recover(image: &RgbImage, region: Region, inside: &[bool]) -> Recovered {
             stack.push(seed);
             while let Some(p) = stack.pop() {
                 members.push(p);
-                for (q, _, _) in neighbours(p, 1) {
-                    if at_level(q) && label[q] == NONE {
+                let xy = (p % bw, p / bw);
+                for &(dx, dy) in &first_ring {
+                    if let Some(q) = step(p, xy, dx, dy).filter(|&q| at_level(q) && label[q] == NONE) {
                         label[q] = id;
                         stack.push(q);
                     }
                 }
             }
-            // The halo (unclipped neighbours), the ring beyond it (for the
-            // background) and the edges `E`.
+            // One pass over each member's 5x5 neighbourhood: whether its
+            // eight neighbours are all in the region, the edges `E`, and
+            // each unclipped pixel near it with its least distance (1: the
+            // halo; 2: the ring beyond, for the background).
             let mut edges = 0usize;
-            ring.clear();
+            touched.clear();
+            covered.clear();
             for &p in &members {
-                for (q, d, four) in neighbours(p, 2) {
+                let mut inner = 0;
+                let xy = (p % bw, p / bw);
+                for &(dx, dy, d, four) in &OFFSETS {
+                    let Some(q) = step(p, xy, dx, dy) else { continue };
+                    if d == 1 && label[q] == id {
+                        inner += 1;
+                    }
                     if !inside[q] || at_level(q) {
                         continue;
                     }
                     edges += usize::from(four);
-                    if near[q].0 != id || d < near[q].1 {
+                    if near[q].0 != id {
                         near[q] = (id, d);
+                        touched.push(q);
+                    } else if d < near[q].1 {
+                        near[q].1 = d;
                     }
                 }
+                covered.push(inner == 8);
             }
             halo.clear();
-            for &p in &members {
-                for (q, _, _) in neighbours(p, 2) {
-                    if near[q].0 == id {
-                        match near[q].1 {
-                            1 => halo.push(q),
-                            _ => ring.push(original[q][ch]),
-                        }
-                        near[q].0 = NONE; // taken once
-                    }
+            ring.clear();
+            for &q in &touched {
+                match near[q].1 {
+                    1 => halo.push(q),
+                    _ => ring.push(original[q][ch]),
                 }
             }
             let background = if ring.is_empty() {
                 0.0
             } else {
-                ring.sort_unstable_by(f32::total_cmp);
-                ring[ring.len() / 2]
+                let mid = ring.len() / 2;
+                *ring.select_nth_unstable_by(mid, f32::total_cmp).1
             }
             .clamp(0.0, level * 0.99);
             let excess: f64 = halo.iter().map(|&q| f64::from((original[q][ch] - background).max(0.0))).sum();
@@ -286,12 +316,11 @@ pub fn recover(image: &RgbImage, region: Region, inside: &[bool]) -> Recovered {
             let source = (f64::from(background) + span / c.max(1e-12)).min(f64::from(level * MAX_RATIO));
             let c = span / (source - f64::from(background)); // with the cap
             let border = f64::from(background) + (source - f64::from(background)) * (1.0 + c) / 2.0;
-            let covered = |p: usize| neighbours(p, 1).filter(|&(q, _, _)| label[q] == id).count() == 8;
-            let has_interior = members.iter().any(|&p| covered(p));
-            for &p in &members {
+            let has_interior = covered.contains(&true);
+            for (&p, &inner) in members.iter().zip(&covered) {
                 let v = if !has_interior {
                     (f64::from(level) * border).sqrt()
-                } else if covered(p) {
+                } else if inner {
                     source
                 } else {
                     border
