@@ -256,3 +256,42 @@ fn clip_modes_parse_by_name() {
     assert_eq!(e.to_string(), "no clip mode `median`; the modes are bound, halo");
     assert_eq!(ClipMode::default(), ClipMode::Halo);
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+    /// Any image, any mask, any box: no panic, every value finite, no
+    /// clipped channel below its level, nothing else changed.
+    #[test]
+    fn any_image_is_recovered_within_its_bounds(
+        w in 1usize..24,
+        h in 1usize..24,
+        codes in proptest::collection::vec(proptest::prelude::any::<[u8; 3]>(), 24 * 24),
+        mask in proptest::collection::vec(proptest::prelude::any::<bool>(), 24 * 24),
+        exposure in 0.01f64..100.0,
+        bright in 0u8..=255,
+    ) {
+        // Pushes codes up towards 255 so that clipped regions of every size occur.
+        let srgb: Vec<[u8; 3]> = codes[..w * h].iter().map(|c| c.map(|v| v.saturating_add(bright))).collect();
+        let img = linear_from_srgb8(w, h, &srgb, exposure);
+        let (x0, y0) = (w / 4, h / 3);
+        let region = Region { x0, x1: w, y0, y1: h };
+        let inside = &mask[..region.width() * region.height()];
+        let rec = recover(&img, region, inside);
+        let level = img.pixels.iter().zip(0..).filter(|(_, k)| img.is_clipped(*k)).map(|(p, _)| p.max_element()).fold(0.0f32, f32::max);
+        for y in y0..h {
+            for x in x0..w {
+                let (k, p) = (y * w + x, (y - y0) * region.width() + (x - x0));
+                let (before, after) = (img.pixels[k], rec.get(x, y));
+                proptest::prop_assert!(after.is_finite());
+                for ch in 0..3 {
+                    if inside[p] && img.is_clipped(k) && before[ch] >= level {
+                        proptest::prop_assert!(after[ch] >= before[ch] && after[ch] <= level * MAX_RATIO * 1.0001);
+                    } else {
+                        proptest::prop_assert_eq!(after[ch], before[ch]);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -83,6 +83,45 @@ fn render_then_unwrap_multi_view_with_json_report() {
 }
 
 #[test]
+fn clipped_pixels_of_an_8_bit_view_are_recovered_unless_asked_not_to() {
+    // The embedded map, exposed so that its brightest sky clips (149 of
+    // 4000 samples): by default the clipped regions are recovered from
+    // their halo (reported per view), with `--clip bound` they stay at the
+    // clip level; the recovered light brings the SH irradiance and the log
+    // radiance nearer the truth (measured: 0.1655 against 0.1983, 0.1611
+    // against 0.1695).
+    let env = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/default-env.exr");
+    let env_s = env.to_str().expect("utf-8");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let prefix = dir.path().join("v");
+    let o = run(&["render", "--env", env_s, "--out", prefix.to_str().expect("utf-8"), "--azimuth", "30", "--ldr-exposure", "0.3"]);
+    assert!(o.status.success(), "render failed: {}", text(&o));
+    let view = format!("{}:{}", prefix.with_extension("png").display(), prefix.with_extension("json").display());
+    let out = dir.path().join("map.exr");
+    let unwrap = |extra: &[&str]| {
+        let o = run(&[&["unwrap", "--view", &view, "--out", out.to_str().expect("utf-8"), "--truth", env_s, "--json"][..], extra].concat());
+        assert!(o.status.success(), "{}", text(&o));
+        (text(&o), last_json(&o))
+    };
+    let (halo_text, halo) = unwrap(&[]);
+    let (bound_text, bound) = unwrap(&["--clip", "bound"]);
+    assert_eq!(halo["policy"]["clip"], "halo");
+    assert_eq!(bound["policy"]["clip"], "bound");
+    let recovery = |r: &serde_json::Value| r["views"][0]["sampling"]["clip_recovery"]["raised"].as_u64().expect("raised");
+    assert!(halo["views"][0]["sampling"]["clipped"].as_u64().is_some_and(|n| n > 0), "the view clips");
+    assert!(recovery(&halo) > 0 && recovery(&bound) == 0, "{halo_text}");
+    assert!(halo_text.contains("recovered from their halo") && !bound_text.contains("recovered from their halo"), "{halo_text}");
+    let sh = |r: &serde_json::Value| r["error"]["sh_max_rel"].as_f64().expect("sh error");
+    let log = |r: &serde_json::Value| r["error"]["log_rmse"].as_f64().expect("log error");
+    assert!(sh(&halo) < sh(&bound), "SH error {} with the halo recovery, {} at the bound", sh(&halo), sh(&bound));
+    assert!(log(&halo) < log(&bound), "log error {} with the halo recovery, {} at the bound", log(&halo), log(&bound));
+    // The plain unwrap does not change with it.
+    assert_eq!(halo["plain_unwrap_error"], bound["plain_unwrap_error"]);
+    let o = run(&["unwrap", "--view", &view, "--out", out.to_str().expect("utf-8"), "--clip", "median"]);
+    assert!(!o.status.success() && text(&o).contains("no clip mode `median`; the modes are bound, halo"), "{}", text(&o));
+}
+
+#[test]
 fn unwrap_reports_ground_truth_error_on_a_real_dwab_map() {
     let Some(maps) = shared_maps() else { return };
     let dir = tempfile::tempdir().expect("tempdir");
