@@ -315,9 +315,6 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
     Ok((samples, stats))
 }
 
-/// [`SampleOrder::Pooled`]: the first `options.budget` of `cands` in
-/// stratified order, each with the ball pixels nearest it pooled in
-/// (`cands` holds more than the budget; `bounds` is the box they lie in).
 /// The values of an image's pixels, its clipped ones recovered when
 /// [`ClipMode::Halo`] found something to recover.
 struct Pixels<'a> {
@@ -337,6 +334,9 @@ impl Pixels<'_> {
     }
 }
 
+/// [`SampleOrder::Pooled`]: the first `options.budget` of `cands` in
+/// stratified order, each with the ball pixels nearest it pooled in
+/// (`cands` holds more than the budget; `bounds` is the box they lie in).
 fn pooled(
     pixels: &Pixels<'_>,
     meta: &ViewMeta,
