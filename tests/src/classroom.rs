@@ -63,6 +63,11 @@ pub struct ClassroomConfig {
     pub fps: f64,
     /// Frame size, pixels.
     pub frame_size: (usize, usize),
+    /// `Some(exposure)`: every camera records 8-bit sRGB frames of
+    /// `radiance x exposure`, clipped at 1, as phones do (the policy's
+    /// [`Policy::clip`] says what the clipped pixels stand for); `None`:
+    /// float frames.
+    pub ldr_exposure: Option<f64>,
     /// Device clock offsets, ms, given to the peers in turn (empty: all 0).
     pub clock_offsets_ms: Vec<i64>,
     /// Peer `index` joins only after this long (the late joiner).
@@ -91,6 +96,7 @@ impl ClassroomConfig {
             dynamic: false,
             fps: 30.0,
             frame_size: (320, 240),
+            ldr_exposure: None,
             clock_offsets_ms: Vec::new(),
             late_join: None,
             compose_on_arrival: None,
@@ -255,7 +261,7 @@ struct PeerFrames {
 
 fn render_frames(cfg: &ClassroomConfig, k: usize, lit: &EquirectMap) -> PeerFrames {
     let base = viewpoint(k, cfg.viewpoints, cfg.frame_size);
-    let opts = CaptureOptions { supersample: 2, ..CaptureOptions::default() };
+    let opts = CaptureOptions { supersample: 2, ldr_exposure: cfg.ldr_exposure, ..CaptureOptions::default() };
     let maps: Vec<&EquirectMap> = if cfg.dynamic { vec![lit, &cfg.env] } else { vec![&cfg.env] };
     let sets = maps
         .into_iter()
@@ -286,8 +292,14 @@ pub struct Scene {
     truth_on: GroundTruth,
     /// Truth with the lamp off (dynamic only).
     truth_off: Option<GroundTruth>,
-    /// What it was made for: (viewpoints, dynamic, frame size).
-    key: (usize, bool, (usize, usize)),
+    /// What it was made for: (viewpoints, dynamic, frame size, the 8-bit
+    /// exposure's bits).
+    key: (usize, bool, (usize, usize), Option<u64>),
+}
+
+/// What a [`Scene`] rendered for `cfg` depends on.
+fn scene_key(cfg: &ClassroomConfig) -> (usize, bool, (usize, usize), Option<u64>) {
+    (cfg.viewpoints, cfg.dynamic, cfg.frame_size, cfg.ldr_exposure.map(f64::to_bits))
 }
 
 /// Renders the viewpoints of `cfg`.
@@ -298,7 +310,7 @@ pub fn render_scene(cfg: &ClassroomConfig) -> Result<Scene> {
     let truth_on = GroundTruth::new(lit.clone(), COMPARISON_WIDTH).context("ground truth")?;
     let truth_off = if cfg.dynamic { Some(GroundTruth::new(cfg.env.clone(), COMPARISON_WIDTH).context("ground truth")?) } else { None };
     let frames = (0..cfg.viewpoints).map(|k| render_frames(cfg, k, &lit)).collect();
-    Ok(Scene { frames, lit, truth_on, truth_off, key: (cfg.viewpoints, cfg.dynamic, cfg.frame_size) })
+    Ok(Scene { frames, lit, truth_on, truth_off, key: scene_key(cfg) })
 }
 
 /// Runs one classroom.
@@ -312,7 +324,7 @@ pub fn run(cfg: &ClassroomConfig) -> Result<ClassroomReport> {
 
 /// Runs one classroom on viewpoints already rendered for it.
 pub fn run_in(cfg: &ClassroomConfig, scene: &Scene) -> Result<ClassroomReport> {
-    anyhow::ensure!(scene.key == (cfg.viewpoints, cfg.dynamic, cfg.frame_size), "the scene was rendered for another configuration");
+    anyhow::ensure!(scene.key == scene_key(cfg), "the scene was rendered for another configuration");
     anyhow::ensure!(
         cfg.duration >= Duration::from_millis(500) && cfg.duration <= Duration::from_secs(3600),
         "--duration must be 0.5 to 3600 s"

@@ -56,6 +56,13 @@ struct ClassroomArgs {
     /// Frame size of every peer's camera, WIDTHxHEIGHT (1280x720: a phone's AR camera stream).
     #[arg(long, default_value = "1280x720", value_parser = parse_size)]
     frame_size: (usize, usize),
+    /// Every camera records 8-bit sRGB frames of radiance x E (clipped at 1), as phones do; `auto`: the exposure
+    /// that maps the map's mean luminance to 0.18 (default: float frames).
+    #[arg(long, value_parser = parse_exposure, allow_negative_numbers = true)]
+    ldr_exposure: Option<Exposure>,
+    /// What a clipped pixel of an 8-bit frame stands for: halo (the default: recovered from its halo) or bound.
+    #[arg(long)]
+    clip: Option<ClipMode>,
     /// Seconds to run.
     #[arg(long, default_value_t = 6.0)]
     duration: f64,
@@ -371,6 +378,25 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
     Ok((parse(w, "width")?, parse(h, "height")?))
 }
 
+/// `--ldr-exposure`: a factor, or `auto`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Exposure {
+    /// Mean luminance to 0.18 ([`gleam_sim::eval::auto_exposure`]).
+    Auto,
+    /// This factor.
+    Factor(f64),
+}
+
+fn parse_exposure(s: &str) -> std::result::Result<Exposure, String> {
+    if s == "auto" {
+        return Ok(Exposure::Auto);
+    }
+    match s.parse::<f64>() {
+        Ok(e) if e.is_finite() && e > 0.0 => Ok(Exposure::Factor(e)),
+        _ => Err(format!("`{s}` is neither `auto` nor a positive number")),
+    }
+}
+
 fn classroom(a: ClassroomArgs) -> Result<()> {
     use gleam_sim::classroom::{run, ClassroomConfig};
     let (env, name) = match &a.env {
@@ -396,6 +422,13 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     if let Some(b) = a.blend {
         cfg.policy.blend = b;
     }
+    if let Some(c) = a.clip {
+        cfg.policy.clip = c;
+    }
+    cfg.ldr_exposure = a.ldr_exposure.map(|e| match e {
+        Exposure::Auto => gleam_sim::eval::auto_exposure(&cfg.env),
+        Exposure::Factor(f) => f,
+    });
     cfg.compose_on_arrival = a.on_arrival_ms.map(std::time::Duration::from_millis);
     cfg.frame_size = a.frame_size;
     cfg.composer = match a.composer.as_str() {
@@ -410,7 +443,7 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     let r = run(&cfg)?;
     let p = &cfg.policy;
     println!(
-        "classroom: {} peers around the probe in {}, policy {} ({} samples a list, age {} ms, {} px faces, {}{}), {} composer, {:.1} s{}",
+        "classroom: {} peers around the probe in {}, policy {} ({} samples a list, age {} ms, {} px faces, {}{}), {} composer, {:.1} s{}{}",
         r.viewpoints,
         r.env,
         a.policy,
@@ -424,7 +457,11 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
         if p.blend == Blend::Log { ", log blend" } else { "" },
         r.composer,
         r.duration_s,
-        if r.dynamic { ", lamp off at 40 % and on at 70 %" } else { "" }
+        if r.dynamic { ", lamp off at 40 % and on at 70 %" } else { "" },
+        match cfg.ldr_exposure {
+            Some(e) => format!(", 8-bit frames exposed x {e:.3}, clipped pixels: {}", p.clip.name()),
+            None => String::new(),
+        }
     );
     print!("{}", r.table());
     println!(

@@ -95,3 +95,33 @@ fn clocks_seconds_apart_merge_the_same() {
         assert!(p.freshness_ms <= 400 + 150, "{}: ages are consistent: freshness {}", p.name, p.freshness_ms);
     }
 }
+
+#[test]
+fn eight_bit_frames_have_their_clipped_light_recovered() {
+    // Phones record 8-bit frames: with lab's lamps clipped, the peers'
+    // estimates are nearer the truth with the halo recovery (the default)
+    // than with the clipped pixels at their bound (measured at 1280x720:
+    // SH error 0.62 against 0.80, log 0.23 against 0.32).
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/envmaps/lab.exr");
+    if !path.exists() {
+        eprintln!("skipping: {} is not present", path.display());
+        return;
+    }
+    let (lab, _) = gleam_peer::files::read_env_map(&path).expect("lab.exr");
+    let mut errors = Vec::new();
+    for clip in [gleam_core::declip::ClipMode::Halo, gleam_core::declip::ClipMode::Bound] {
+        let mut c = config(2, 2.5);
+        c.env = lab.clone();
+        c.frame_size = (480, 360);
+        c.ldr_exposure = Some(gleam_sim::eval::auto_exposure(&lab));
+        c.policy.clip = clip;
+        let r = run(&c).expect("classroom runs");
+        every_peer_has_every_source(&r);
+        let sh: f64 =
+            r.peers.iter().map(|p| f64::from(p.error.as_ref().expect("an estimate").sh_max_rel)).sum::<f64>() / r.peers.len() as f64;
+        println!("{}: mean log RMSE {:.4}, mean SH max rel {sh:.4}", clip.name(), r.mean_log_rmse());
+        errors.push((r.mean_log_rmse(), sh));
+    }
+    let (halo, bound) = (errors[0], errors[1]);
+    assert!(halo.1 < bound.1 && halo.0 < bound.0, "halo {halo:?} against bound {bound:?}");
+}

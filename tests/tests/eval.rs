@@ -54,8 +54,16 @@ fn clipped_energy_of_a_bright_cap_is_bounded_by_its_radiance() {
     assert!(e.clipped_ratio >= 0.8 * top, "ratio {} below 0.8 x {top}", e.clipped_ratio);
     assert!((e.unclipped_ratio - 1.0).abs() < 0.02, "unclipped ratio {}", e.unclipped_ratio);
     assert!(e.clipped_share > 0.0 && e.clipped_share < 1.0, "share {}", e.clipped_share);
+    // The halo recovery brings the clipped pixels' light nearer the truth
+    // (in ratio) than their bound does, and never below it.
+    assert!(
+        e.recovered_ratio >= 1.0 && (e.recovered_ratio / e.clipped_ratio).ln().abs() < e.clipped_ratio.ln(),
+        "recovered {} of the bound's light, truth {}",
+        e.recovered_ratio,
+        e.clipped_ratio
+    );
     // A dim map clips nothing.
     let dim = gleam_sim::eval::clipped_energy(&EquirectMap::filled(64, 32, Vec3::splat(0.2)), 1).expect("clipped energy");
     assert_eq!((dim.clipped, dim.clipped_share), (0, 0.0));
-    assert!(dim.clipped_ratio.is_nan() && (dim.unclipped_ratio - 1.0).abs() < 0.02, "{dim:?}");
+    assert!(dim.clipped_ratio.is_nan() && dim.recovered_ratio.is_nan() && (dim.unclipped_ratio - 1.0).abs() < 0.02, "{dim:?}");
 }
