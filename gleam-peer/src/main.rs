@@ -310,6 +310,10 @@ enum Command {
         /// Probe id written into the manifest.
         #[arg(long)]
         target: Option<String>,
+        /// Write 8-bit sRGB PNG frames of radiance x EXPOSURE (clipped at 1), as a phone records, instead of float
+        /// EXR frames.
+        #[arg(long, allow_hyphen_values = true)]
+        ldr_exposure: Option<f64>,
         /// Output directory.
         #[arg(long)]
         out: PathBuf,
@@ -512,6 +516,7 @@ fn main() -> Result<()> {
             lamp_off_at,
             lamp_on_at,
             target,
+            ldr_exposure,
             out,
         } => {
             let (map, name) = load_env(env.as_deref())?;
@@ -543,6 +548,7 @@ fn main() -> Result<()> {
                 lighting,
                 supersample: 2,
                 target,
+                ldr_exposure,
             };
             let m = recording::record_synthetic(&map, &spec, &out)?;
             println!("wrote {} frames of {name} to {}", m.frames.len(), out.display());

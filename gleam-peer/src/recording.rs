@@ -275,6 +275,10 @@ pub struct SyntheticSpec {
     pub supersample: u32,
     /// The probe id written in the manifest.
     pub target: Option<String>,
+    /// `Some(exposure)`: 8-bit sRGB PNG frames of `radiance x exposure`,
+    /// clipped at 1, as a phone records (the manifest's `exposure`); `None`:
+    /// float EXR frames.
+    pub ldr_exposure: Option<f64>,
 }
 
 /// The environment with the lamp on or off.
@@ -310,9 +314,12 @@ pub fn record_synthetic(env: &EquirectMap, spec: &SyntheticSpec, out: &Path) -> 
     if !spec.orbit_deg_per_s.is_finite() {
         return Err(RecordingError::Argument("--orbit must be finite".into()));
     }
+    if let Some(e) = spec.ldr_exposure.filter(|e| !(e.is_finite() && *e > 0.0)) {
+        return Err(RecordingError::Argument(format!("--ldr-exposure {e} must be a positive number")));
+    }
     std::fs::create_dir_all(out).map_err(|source| RecordingError::Io { path: out.to_path_buf(), source })?;
     let lit = with_lamp(env, spec.lamp);
-    let opts = CaptureOptions { supersample: spec.supersample.max(1), ..CaptureOptions::default() };
+    let opts = CaptureOptions { supersample: spec.supersample.max(1), ldr_exposure: spec.ldr_exposure, ..CaptureOptions::default() };
     let mut frames = Vec::with_capacity(spec.frames);
     let mut first_meta = None;
     for i in 0..spec.frames {
@@ -322,9 +329,19 @@ pub fn record_synthetic(env: &EquirectMap, spec: &SyntheticSpec, out: &Path) -> 
         vp.timestamp_ms = t_ms;
         let map = if spec.lamp.is_some() && !lamp_on_at(&spec.lighting, t_ms) { env } else { &lit };
         let cap = capture(map, &vp.meta(), &opts);
-        let name = format!("frame-{i:05}.exr");
         let k = cap.meta.intrinsics;
-        files::write_exr(&out.join(&name), k.width, k.height, &cap.image.pixels)?;
+        let name = match &cap.srgb8 {
+            Some(px) => {
+                let name = format!("frame-{i:05}.png");
+                files::write_png_srgb8(&out.join(&name), k.width, k.height, px)?;
+                name
+            }
+            None => {
+                let name = format!("frame-{i:05}.exr");
+                files::write_exr(&out.join(&name), k.width, k.height, &cap.image.pixels)?;
+                name
+            }
+        };
         let j = cap.meta.to_json();
         frames.push(FrameJson { timestamp_ms: t_ms, world_from_camera: j.world_from_camera, image: name });
         first_meta.get_or_insert(j);
@@ -339,7 +356,7 @@ pub fn record_synthetic(env: &EquirectMap, spec: &SyntheticSpec, out: &Path) -> 
         cx: j.cx,
         cy: j.cy,
         probe: j.probe,
-        exposure: None,
+        exposure: spec.ldr_exposure,
         target: spec.target.clone(),
         frames,
         lighting: spec.lighting.clone(),

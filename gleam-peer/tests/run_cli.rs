@@ -208,6 +208,50 @@ fn run_without_loop_stops_at_the_end_of_the_recording() {
 }
 
 #[test]
+fn an_8_bit_recording_replays_with_its_clipped_light_recovered() {
+    // `record --ldr-exposure` writes PNG frames as a phone records them,
+    // the lamp clipped; they load with their clipped pixels marked, their
+    // sampling recovers the lamp's light from its halo, and a peer replays
+    // them through a host.
+    let t = tempfile::tempdir().expect("tempdir");
+    let rec = t.path().join("r8");
+    record(&rec, "30", &["--lamp", "90:30", "--ldr-exposure", "2"]);
+    assert_eq!(manifest(&rec)["exposure"].as_f64(), Some(2.0));
+    assert!(rec.join("frame-00000.png").exists() && !rec.join("frame-00000.exr").exists());
+    let r = gleam_peer::recording::load(&rec).expect("loads");
+    let f = &r.frames[0];
+    assert!(f.image.clipped.iter().any(|&c| c), "the lamp clips");
+    let policy = gleam_core::policy::Policy::preset("SV").expect("preset");
+    let sample = |clip| {
+        let opts = gleam_core::sampling::SamplingOptions { clip, ..policy.sampling(0) };
+        gleam_core::sampling::sample_view(&f.image, &f.meta, &opts).expect("samples")
+    };
+    let ((halo, st), (bound, _)) = (sample(gleam_core::declip::ClipMode::Halo), sample(gleam_core::declip::ClipMode::Bound));
+    assert!(st.clip_recovery.raised > 0, "{:?}", st.clip_recovery);
+    let light = |s: &[gleam_core::sampling::Sample]| s.iter().map(|x| f64::from(x.radiance.element_sum() * x.footprint_sr)).sum::<f64>();
+    assert!(light(&halo) > light(&bound), "recovered {} against {} at the bound", light(&halo), light(&bound));
+    let o = bin()
+        .args(["record", "--synthetic", "--frames", "2", "--ldr-exposure", "0", "--out"])
+        .arg(t.path().join("bad"))
+        .output()
+        .expect("runs");
+    assert!(!o.status.success() && text(&o).contains("--ldr-exposure 0 must be a positive number"), "{}", text(&o));
+    let host = start_host(&t.path().join("host"), localhost(), |_| {});
+    let o = bin()
+        .args(["run", "--room", ROOM, "--secret", &host.secret, "--host", &host.addr.to_string(), "--fingerprint", &host.fingerprint])
+        .args(["--json", "--replay"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(t.path().join("o"))
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", text(&o));
+    let last = String::from_utf8_lossy(&o.stdout).lines().last().expect("summary").to_string();
+    let j: serde_json::Value = serde_json::from_str(&last).expect("json");
+    assert_eq!(j["frames"].as_u64(), Some(8), "every frame once: {}", text(&o));
+}
+
+#[test]
 fn run_refuses_policy_flags_with_a_scene() {
     // Checked before any connection: no host needed.
     let t = tempfile::tempdir().expect("tempdir");
