@@ -191,12 +191,19 @@ fn run_without_loop_stops_at_the_end_of_the_recording() {
     let rec = t.path().join("r");
     record(&rec, "0", &[]);
     let start = std::time::Instant::now();
+    replay_once(&host, &rec, &t.path().join("o"));
+    assert!(start.elapsed() < std::time::Duration::from_secs(20), "it ended by itself");
+}
+
+/// Runs a peer that replays the 8 frames of `rec` once through `host`, and
+/// checks that it ends by itself having sent every frame.
+fn replay_once(host: &TestHost, rec: &Path, out: &Path) {
     let o = bin()
         .args(["run", "--room", ROOM, "--secret", &host.secret, "--host", &host.addr.to_string(), "--fingerprint", &host.fingerprint])
         .args(["--json", "--replay"])
-        .arg(&rec)
+        .arg(rec)
         .arg("--out")
-        .arg(t.path().join("o"))
+        .arg(out)
         .output()
         .expect("runs");
     let s = text(&o);
@@ -204,7 +211,6 @@ fn run_without_loop_stops_at_the_end_of_the_recording() {
     let last = String::from_utf8_lossy(&o.stdout).lines().last().expect("summary").to_string();
     let j: serde_json::Value = serde_json::from_str(&last).expect("json");
     assert_eq!(j["frames"].as_u64(), Some(8), "every frame once: {s}");
-    assert!(start.elapsed() < std::time::Duration::from_secs(20), "it ended by itself");
 }
 
 #[test]
@@ -237,18 +243,7 @@ fn an_8_bit_recording_replays_with_its_clipped_light_recovered() {
         .expect("runs");
     assert!(!o.status.success() && text(&o).contains("--ldr-exposure 0 must be a positive number"), "{}", text(&o));
     let host = start_host(&t.path().join("host"), localhost(), |_| {});
-    let o = bin()
-        .args(["run", "--room", ROOM, "--secret", &host.secret, "--host", &host.addr.to_string(), "--fingerprint", &host.fingerprint])
-        .args(["--json", "--replay"])
-        .arg(&rec)
-        .arg("--out")
-        .arg(t.path().join("o"))
-        .output()
-        .expect("runs");
-    assert!(o.status.success(), "{}", text(&o));
-    let last = String::from_utf8_lossy(&o.stdout).lines().last().expect("summary").to_string();
-    let j: serde_json::Value = serde_json::from_str(&last).expect("json");
-    assert_eq!(j["frames"].as_u64(), Some(8), "every frame once: {}", text(&o));
+    replay_once(&host, &rec, &t.path().join("o"));
 }
 
 #[test]
