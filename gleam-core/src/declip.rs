@@ -62,9 +62,11 @@ use serde::{Deserialize, Serialize};
 /// `S = 64 L` means `c = 1/64`: the halo's excess is `(L - B) / 128` per
 /// edge step, about one 8-bit code near the clip level (there sRGB codes are
 /// `2.27 / 255 ~ 1/112` of `L` apart). A brighter estimate would rest on
-/// less than the data resolve. Measured: caps of 10, 30 and 100 left the
-/// configurations worse than the plain unwrap at 8, 8 and 9 of 24 (8-bit,
-/// SV budget); the figures in docs/results.md use this cap.
+/// less than the data resolve. Measured (`gleam-sim estimator-error`, with
+/// and without `--samples 1000000`): caps of 10, 30 and 100 leave the same
+/// 8-bit configurations worse than the plain unwrap as this one, 9 of 24 at
+/// the SV budget and 1 with every pixel; the figures in docs/results.md use
+/// this cap.
 pub const MAX_RATIO: f32 = 64.0;
 
 /// What a clipped pixel's value stands for.
