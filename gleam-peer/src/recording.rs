@@ -314,9 +314,7 @@ pub fn record_synthetic(env: &EquirectMap, spec: &SyntheticSpec, out: &Path) -> 
     if !spec.orbit_deg_per_s.is_finite() {
         return Err(RecordingError::Argument("--orbit must be finite".into()));
     }
-    if let Some(e) = spec.ldr_exposure.filter(|e| !(e.is_finite() && *e > 0.0)) {
-        return Err(RecordingError::Argument(format!("--ldr-exposure {e} must be a positive number")));
-    }
+    crate::render::check_ldr_exposure(spec.ldr_exposure).map_err(RecordingError::Argument)?;
     std::fs::create_dir_all(out).map_err(|source| RecordingError::Io { path: out.to_path_buf(), source })?;
     let lit = with_lamp(env, spec.lamp);
     let opts = CaptureOptions { supersample: spec.supersample.max(1), ldr_exposure: spec.ldr_exposure, ..CaptureOptions::default() };
@@ -329,19 +327,8 @@ pub fn record_synthetic(env: &EquirectMap, spec: &SyntheticSpec, out: &Path) -> 
         vp.timestamp_ms = t_ms;
         let map = if spec.lamp.is_some() && !lamp_on_at(&spec.lighting, t_ms) { env } else { &lit };
         let cap = capture(map, &vp.meta(), &opts);
-        let k = cap.meta.intrinsics;
-        let name = match &cap.srgb8 {
-            Some(px) => {
-                let name = format!("frame-{i:05}.png");
-                files::write_png_srgb8(&out.join(&name), k.width, k.height, px)?;
-                name
-            }
-            None => {
-                let name = format!("frame-{i:05}.exr");
-                files::write_exr(&out.join(&name), k.width, k.height, &cap.image.pixels)?;
-                name
-            }
-        };
+        let written = crate::render::write_captured_image(&cap, &out.join(format!("frame-{i:05}")))?;
+        let name = written.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let j = cap.meta.to_json();
         frames.push(FrameJson { timestamp_ms: t_ms, world_from_camera: j.world_from_camera, image: name });
         first_meta.get_or_insert(j);

@@ -120,26 +120,36 @@ pub fn render_to_files(
     prefix: &Path,
 ) -> Result<(PathBuf, PathBuf, Captured), RenderError> {
     vp.validate()?;
-    if let Some(e) = opts.ldr_exposure {
-        if !(e > 0.0 && e.is_finite()) {
-            return Err(RenderError::Argument(format!("--ldr-exposure {e} must be positive")));
-        }
-    }
+    check_ldr_exposure(opts.ldr_exposure).map_err(RenderError::Argument)?;
     let cap = capture(env, &vp.meta(), opts);
-    let k = cap.meta.intrinsics;
     let meta_path = prefix.with_extension("json");
-    let img_path = match &cap.srgb8 {
+    let img_path = write_captured_image(&cap, prefix)?;
+    files::write_json(&meta_path, &cap.meta.to_json())?;
+    Ok((img_path, meta_path, cap))
+}
+
+/// Checks an `--ldr-exposure`: absent, or a positive finite factor.
+pub fn check_ldr_exposure(exposure: Option<f64>) -> Result<(), String> {
+    match exposure {
+        Some(e) if !(e > 0.0 && e.is_finite()) => Err(format!("--ldr-exposure {e} must be a positive number")),
+        _ => Ok(()),
+    }
+}
+
+/// Writes a captured view's image as `PREFIX.png` (8-bit output) or
+/// `PREFIX.exr` (float), and returns its path.
+pub fn write_captured_image(cap: &Captured, prefix: &Path) -> Result<PathBuf, FileError> {
+    let k = cap.meta.intrinsics;
+    match &cap.srgb8 {
         Some(px) => {
             let p = prefix.with_extension("png");
             files::write_png_srgb8(&p, k.width, k.height, px)?;
-            p
+            Ok(p)
         }
         None => {
             let p = prefix.with_extension("exr");
             files::write_exr(&p, k.width, k.height, &cap.image.pixels)?;
-            p
+            Ok(p)
         }
-    };
-    files::write_json(&meta_path, &cap.meta.to_json())?;
-    Ok((img_path, meta_path, cap))
+    }
 }
