@@ -123,19 +123,13 @@ pub fn evaluate(
     let footprint: usize = views
         .iter()
         .map(|v| {
-            gleam_core::sampling::sample_view(
-                &v.image,
-                &v.meta,
-                &gleam_core::sampling::SamplingOptions {
-                    budget: usize::MAX,
-                    order: policy.order,
-                    reliability: policy.reliability,
-                    source: 0,
-                    clip: policy.clip,
-                },
-            )
-            .map(|(_, s)| s.footprint)
-            .unwrap_or(0)
+            // Only the ball pixels are counted: every one, nothing recovered.
+            let opts = gleam_core::sampling::SamplingOptions {
+                budget: usize::MAX,
+                clip: gleam_core::declip::ClipMode::Bound,
+                ..policy.sampling(0)
+            };
+            gleam_core::sampling::sample_view(&v.image, &v.meta, &opts).map(|(_, s)| s.footprint).unwrap_or(0)
         })
         .sum();
     let mut rows = vec![Row {
