@@ -442,7 +442,19 @@ fn watch_signals(stop: Arc<AtomicBool>) {
     });
 }
 
-fn main() -> Result<()> {
+/// Runs the command; an error is printed once (each cause only if not
+/// already said, `gleam_proto::report`) and exits with status 1.
+fn main() -> std::process::ExitCode {
+    match try_main() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprint!("{}", gleam_proto::report::error_report(e.as_ref()));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn try_main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)

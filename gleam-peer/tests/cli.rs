@@ -262,6 +262,17 @@ fn bad_inputs_fail_clearly() {
         assert!(!o.status.success(), "{args:?} should fail: {t}");
         assert!(!t.contains("panicked"), "{args:?} panicked: {t}");
         assert!(t.contains(needle), "{args:?}: the error should mention `{needle}`: {t}");
+        assert_causes_said_once(&String::from_utf8_lossy(&o.stderr));
+    }
+}
+
+/// The error's "Caused by" lines (if any) say nothing its first line
+/// already says: an error that quotes its cause is not printed twice.
+fn assert_causes_said_once(stderr: &str) {
+    let Some(first) = stderr.lines().find(|l| l.starts_with("Error: ")) else { return };
+    for cause in stderr.lines().skip_while(|l| !l.starts_with("Caused by:")).skip(1) {
+        let cause = cause.trim();
+        assert!(cause.is_empty() || !first.contains(cause), "cause said twice:\n{stderr}");
     }
 }
 

@@ -11,12 +11,14 @@
 //! * [`auth`]: join proofs bound to the TLS session, certificate fingerprints.
 //! * [`clock`]: the peer's estimate of its offset to the host clock.
 //! * [`relay`]: the host's relay as a deterministic state machine.
+//! * [`report`]: how the binaries print the error that ends a command.
 
 pub mod auth;
 pub mod clock;
 pub mod codec;
 pub mod msg;
 pub mod relay;
+pub mod report;
 
 /// The ALPN of protocol version 1.
 pub const ALPN: &[u8] = b"gleam/1";

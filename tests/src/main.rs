@@ -484,7 +484,19 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     Ok(())
 }
 
-fn main() -> Result<()> {
+/// Runs the command; an error is printed once (each cause only if not
+/// already said, `gleam_proto::report`) and exits with status 1.
+fn main() -> std::process::ExitCode {
+    match try_main() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprint!("{}", gleam_proto::report::error_report(e.as_ref()));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn try_main() -> Result<()> {
     let cli = Cli::parse();
     let command = cli.command.unwrap_or(Command::Classroom(cli.classroom));
     match command {
