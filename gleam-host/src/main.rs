@@ -86,17 +86,11 @@ fn shutdown_signal() -> Result<impl std::future::Future<Output = ()>> {
     })
 }
 
-/// Runs the host; an error is printed once (each cause only if not already
-/// said, `gleam_proto::report`) and exits with status 1.
+/// Runs the host; an error is printed once, each cause only if not already
+/// said (`gleam_proto::report`), with exit status 1.
 #[tokio::main]
-async fn main() -> std::process::ExitCode {
-    match try_main().await {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprint!("{}", gleam_proto::report::error_report(e.as_ref()));
-            std::process::ExitCode::FAILURE
-        }
-    }
+async fn main() -> std::result::Result<(), gleam_proto::report::Reported> {
+    try_main().await.map_err(|e| gleam_proto::report::Reported::of(e.as_ref()))
 }
 
 async fn try_main() -> Result<()> {

@@ -13,8 +13,11 @@
 //! ```
 //!
 //! [`error_report`] prints each cause only if the messages before it do not
-//! already contain it. It lives here because every binary (host, peer, the
-//! harness) links this crate; it is pure: it returns the text.
+//! already contain it; a binary's `main` returns `Result<(), Reported>`
+//! (`try_main().map_err(|e| Reported::of(e.as_ref()))`), which the standard
+//! library prints as `Error: <report>`, exiting with status 1. It lives here
+//! because every binary (host, peer, the harness) links this crate; it is
+//! pure: it makes the text, the standard library prints it.
 
 use std::error::Error;
 use std::fmt::Write as _;
@@ -58,6 +61,28 @@ pub fn error_report(err: &(dyn Error + 'static)) -> String {
     out
 }
 
+/// An error as a binary's `main` returns it: its [`error_report`], which
+/// `Debug` prints without the leading `Error: ` (the standard library's
+/// `Termination` for `Result` prints `Error: {:?}`).
+pub struct Reported(String);
+
+impl Reported {
+    /// The report of `err` (see [`error_report`]).
+    #[must_use]
+    pub fn of(err: &(dyn Error + 'static)) -> Reported {
+        Reported(error_report(err))
+    }
+}
+
+impl std::fmt::Debug for Reported {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // The report's own first line starts with "Error: ", which the
+        // caller prints; its final newline is the caller's too.
+        let text = self.0.strip_prefix("Error: ").unwrap_or(&self.0);
+        f.write_str(text.strip_suffix('\n').unwrap_or(text))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -92,6 +117,13 @@ mod tests {
     fn a_cause_not_said_is_printed_once() {
         let e = Context { path: "rec", source: Repeats { path: "rec/manifest.json", source: Leaf("missing") } };
         assert_eq!(error_report(&e), "Error: while reading rec\n\nCaused by:\n    rec/manifest.json: leaf: missing\n");
+    }
+
+    #[test]
+    fn main_prints_the_report_once() {
+        let e = Context { path: "rec", source: Repeats { path: "rec/manifest.json", source: Leaf("missing") } };
+        let printed = format!("Error: {:?}\n", Reported::of(&e));
+        assert_eq!(printed, error_report(&e));
     }
 
     #[test]

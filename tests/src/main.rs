@@ -484,16 +484,10 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs the command; an error is printed once (each cause only if not
-/// already said, `gleam_proto::report`) and exits with status 1.
-fn main() -> std::process::ExitCode {
-    match try_main() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprint!("{}", gleam_proto::report::error_report(e.as_ref()));
-            std::process::ExitCode::FAILURE
-        }
-    }
+/// Runs the command; an error is printed once, each cause only if not
+/// already said (`gleam_proto::report`), with exit status 1.
+fn main() -> std::result::Result<(), gleam_proto::report::Reported> {
+    try_main().map_err(|e| gleam_proto::report::Reported::of(e.as_ref()))
 }
 
 fn try_main() -> Result<()> {
