@@ -24,6 +24,24 @@ pub struct RgbImage {
     pub clipped: Vec<bool>,
 }
 
+/// The largest radiance a read image keeps ([`RgbImage::sanitize`] clamps
+/// larger values to it, counted). Far above any light a camera or a map
+/// records (the sun's disc is about 2e9 cd/m²; the shared maps peak at
+/// 2e4), and low enough that every f32 product and sum of the pipeline
+/// stays finite (squares in the metrics, 16 rays a pixel in the capture,
+/// solid-angle sums): a map of 1.7e38 everywhere, valid f32, rendered
+/// views of infinite radiance before it.
+pub const MAX_RADIANCE: f32 = 1e12;
+
+/// The exposures a view may give, `[MIN_EXPOSURE, MAX_EXPOSURE]`: an 8-bit
+/// pixel's radiance is `srgb_to_linear(v / 255) / exposure`, so it stays
+/// within [`MAX_RADIANCE`]. (An exposure of 1e-300 made every pixel
+/// infinite, or NaN at 0.)
+pub const MIN_EXPOSURE: f64 = 1e-12;
+
+/// See [`MIN_EXPOSURE`].
+pub const MAX_EXPOSURE: f64 = 1e12;
+
 /// What [`RgbImage::sanitize`] changed.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct SanitizeReport {
@@ -31,13 +49,15 @@ pub struct SanitizeReport {
     pub non_finite: u64,
     /// Channels below zero (lossy-compression ringing), clamped to 0.
     pub negative: u64,
+    /// Channels above [`MAX_RADIANCE`], clamped to it.
+    pub too_large: u64,
 }
 
 impl SanitizeReport {
     /// Total channels changed.
     #[must_use]
     pub fn total(&self) -> u64 {
-        self.non_finite + self.negative
+        self.non_finite + self.negative + self.too_large
     }
 }
 
@@ -60,8 +80,9 @@ impl RgbImage {
         self.clipped.get(k).copied().unwrap_or(false)
     }
 
-    /// Replaces NaN and infinite channels by 0 and negative channels by 0, and
-    /// counts each: nothing non-finite or negative passes on.
+    /// Replaces NaN and infinite channels by 0 and negative channels by 0,
+    /// clamps channels above [`MAX_RADIANCE`] to it, and counts each: nothing
+    /// non-finite, negative or too large passes on.
     pub fn sanitize(&mut self) -> SanitizeReport {
         let mut rep = SanitizeReport::default();
         for p in &mut self.pixels {
@@ -72,6 +93,9 @@ impl RgbImage {
                 } else if *c < 0.0 {
                     *c = 0.0;
                     rep.negative += 1;
+                } else if *c > MAX_RADIANCE {
+                    *c = MAX_RADIANCE;
+                    rep.too_large += 1;
                 }
             }
         }
@@ -190,6 +214,12 @@ pub enum ViewError {
         /// Its value.
         value: f64,
     },
+    /// The exposure is outside `[MIN_EXPOSURE, MAX_EXPOSURE]` (or NaN).
+    #[error("field `exposure` must be between {MIN_EXPOSURE:e} and {MAX_EXPOSURE:e}, got {value:?}")]
+    Exposure {
+        /// Its value.
+        value: f64,
+    },
     /// A number that must be positive was not (or an image dimension was zero or absurd).
     #[error("field `{field}` must be positive and at most {max}, got {value}")]
     OutOfRange {
@@ -279,7 +309,8 @@ impl ViewMeta {
         finite("probe.center[2]", c[2])?;
         let radius = positive("probe.radius", raw.probe.radius, 1e3)?;
         let exposure = match raw.exposure {
-            Some(e) => positive("exposure", e, 1e12)?,
+            Some(e) if (MIN_EXPOSURE..=MAX_EXPOSURE).contains(&e) => e,
+            Some(value) => return Err(ViewError::Exposure { value }),
             None => 1.0,
         };
         let r = raw.world_from_camera.rotation;

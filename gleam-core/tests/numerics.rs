@@ -217,6 +217,28 @@ fn nan_infinite_and_negative_pixels_are_counted_and_never_passed_on() {
 }
 
 #[test]
+fn radiance_beyond_the_bound_is_clamped_and_counted_so_no_sum_overflows() {
+    use gleam_core::capture::{capture, CaptureOptions};
+    use gleam_core::sphere::EquirectMap;
+    use gleam_core::view::MAX_RADIANCE;
+    // A valid f32 map of 1.7e38 everywhere: 16 rays a pixel overflowed to
+    // infinity in the capture before the bound.
+    let mut img = RgbImage::filled(16, 8, Vec3::splat(1.7e38));
+    img.pixels[0] = Vec3::new(MAX_RADIANCE, 2.0, MAX_RADIANCE * 1.0001);
+    let rep = img.sanitize();
+    assert_eq!((rep.too_large, rep.non_finite, rep.negative), (16 * 8 * 3 - 3 + 1, 0, 0), "{rep:?}");
+    assert_eq!(img.pixels[0], Vec3::new(MAX_RADIANCE, 2.0, MAX_RADIANCE));
+    let env = EquirectMap { width: 16, height: 8, pixels: img.pixels };
+    let meta = view(0.0, 0.0, 0.4, 64, 48, 60.0, 0.03);
+    let cap = capture(&env, &meta, &CaptureOptions { supersample: 4, ..CaptureOptions::default() });
+    assert!(cap.image.pixels.iter().all(|p| p.is_finite()), "the capture stays finite");
+    let (s, st) = sample_view(&cap.image, &meta, &opts()).expect("samples");
+    assert_eq!(st.rejected_bad_value, 0);
+    let out = FastComposer::default().compose(&s, &P, &mut NoClock).expect("composes");
+    assert!(out.cubemap.texels.iter().all(|t| t.is_finite()));
+}
+
+#[test]
 fn an_entirely_clipped_8bit_frame_is_flagged_not_trusted_blindly() {
     let meta = view(0.0, 0.0, 0.4, 64, 48, 60.0, 0.03);
     let img = linear_from_srgb8(64, 48, &vec![[255u8; 3]; 64 * 48], 2.0);

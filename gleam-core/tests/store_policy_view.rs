@@ -130,6 +130,8 @@ fn bad_view_metadata_names_the_field() {
         (GOOD.replace(r#""radius": 0.03"#, r#""radius": 0"#), "probe.radius"),
         (GOOD.replace(r#""width": 640"#, r#""width": 0"#), "width"),
         (GOOD.replace(r#""exposure": 2"#, r#""exposure": 0"#), "exposure"),
+        (GOOD.replace(r#""exposure": 2"#, r#""exposure": 1e-300"#), "`exposure` must be between 1e-12 and 1e12, got 1e-300"),
+        (GOOD.replace(r#""exposure": 2"#, r#""exposure": 2e12"#), "`exposure` must be between 1e-12 and 1e12, got 2000000000000.0"),
         (GOOD.replace("[1,0,0, 0,1,0, 0,0,1]", "[1,0,0, 0,1,0, 0,0,2]"), "rotation"),
         (GOOD.replace("[1,0,0, 0,1,0, 0,0,1]", "[1,0,0, 0,1,0, 0,0,-1]"), "rotation"),
         (GOOD.replace(r#""translation": [0, 0, -1]"#, r#""translation": [0, 0, 0.01]"#), "inside the probe"),
@@ -140,6 +142,11 @@ fn bad_view_metadata_names_the_field() {
     for (text, field) in cases {
         let e = ViewMeta::from_json(&text).expect_err(field);
         assert!(e.to_string().contains(field), "error `{e}` should name `{field}`");
+    }
+    // The bounds themselves are accepted.
+    for e in ["1e-12", "1e12"] {
+        let v = ViewMeta::from_json(&GOOD.replace(r#""exposure": 2"#, &format!(r#""exposure": {e}"#))).expect(e);
+        assert_eq!(v.exposure, e.parse::<f64>().expect("number"));
     }
     assert!(matches!(
         ViewMeta::from_json(&GOOD.replace("[1,0,0, 0,1,0, 0,0,1]", "[1,0,0, 0,1,0, 0,0,-1]")),

@@ -219,7 +219,9 @@ fn pick_exr_channels(layers: &[exr::prelude::Layer<exr::prelude::AnyChannels<exr
 }
 
 /// Reads a linear float image (`.exr` or `.hdr`) and sanitises it: NaN,
-/// infinite and negative values become 0 and are counted, with a warning.
+/// infinite and negative values become 0, values above
+/// [`gleam_core::view::MAX_RADIANCE`] become it, each counted, with a
+/// warning.
 pub fn read_float_image(path: &Path) -> Result<Loaded, FileError> {
     let mut image = match ext(path).as_str() {
         "exr" => {
@@ -249,10 +251,14 @@ pub fn warn_sanitized(path: &Path, rep: &SanitizeReport) {
             file = %path.display(),
             non_finite = rep.non_finite,
             negative = rep.negative,
-            "replaced {} bad channel values by 0 ({} NaN/infinite, {} negative)",
+            too_large = rep.too_large,
+            "replaced {} bad channel values ({} NaN/infinite and {} negative by 0, {} above {:e} by {:e})",
             rep.total(),
             rep.non_finite,
-            rep.negative
+            rep.negative,
+            rep.too_large,
+            gleam_core::view::MAX_RADIANCE,
+            gleam_core::view::MAX_RADIANCE
         );
     }
 }

@@ -6,7 +6,7 @@ use crate::files::{self, FileError};
 use gleam_core::capture::{capture, CaptureOptions, Captured, Noise, PoseError};
 use gleam_core::glam::DVec3;
 use gleam_core::sphere::EquirectMap;
-use gleam_core::view::ViewMeta;
+use gleam_core::view::{ViewMeta, MAX_EXPOSURE, MIN_EXPOSURE};
 use std::path::{Path, PathBuf};
 
 /// Where the camera stands and what it is.
@@ -128,10 +128,13 @@ pub fn render_to_files(
     Ok((img_path, meta_path, cap))
 }
 
-/// Checks an `--ldr-exposure`: absent, or a positive finite factor.
+/// Checks an `--ldr-exposure`: absent, or a factor a view may give
+/// (`[MIN_EXPOSURE, MAX_EXPOSURE]`).
 pub fn check_ldr_exposure(exposure: Option<f64>) -> Result<(), String> {
     match exposure {
-        Some(e) if !(e > 0.0 && e.is_finite()) => Err(format!("--ldr-exposure {e} must be a positive number")),
+        Some(e) if !(MIN_EXPOSURE..=MAX_EXPOSURE).contains(&e) => {
+            Err(format!("--ldr-exposure {e:?} must be between {MIN_EXPOSURE:e} and {MAX_EXPOSURE:e} (a view's exposure)"))
+        }
         _ => Ok(()),
     }
 }

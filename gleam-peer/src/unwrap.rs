@@ -61,8 +61,11 @@ pub enum UnwrapError {
         /// What is wrong.
         source: SamplingError,
     },
-    /// Composition failed (no view saw the probe).
-    #[error("composition failed: {0} (did any view see the probe?)")]
+    /// No view gave a sample to compose; says what each view gave.
+    #[error("no samples to compose: {0}")]
+    NoSamples(String),
+    /// Composition failed.
+    #[error("composition failed: {0}")]
     Compose(#[from] ComposeError),
     /// The true map is unusable for comparison.
     #[error("{path}: {source}")]
@@ -133,9 +136,29 @@ pub fn estimate_views(
 ) -> Result<(Estimate, Vec<SamplingStats>, StoreStats, f64), UnwrapError> {
     policy.validate()?;
     let (live, stats, store, now, sample_ms) = sample_views(views, policy)?;
+    if live.is_empty() {
+        return Err(UnwrapError::NoSamples(no_samples_reason(&stats, &store)));
+    }
     let mut est = Estimator::new(*policy, composer);
     let estimate = est.estimate(&live, now, &mut InstantClock::new())?;
     Ok((estimate, stats, store, sample_ms))
+}
+
+/// Why views gave no live sample, view by view (the store's refusals too).
+fn no_samples_reason(stats: &[SamplingStats], store: &StoreStats) -> String {
+    let mut parts: Vec<String> = stats
+        .iter()
+        .enumerate()
+        .map(|(i, st)| match (st.footprint, st.rejected_bad_value) {
+            (0, _) => format!("view {i}: the probe is not in the image (check the pose and the probe's centre and radius)"),
+            (n, bad) if bad == n => format!("view {i}: all {n} ball pixels have bad values (NaN, infinite or negative)"),
+            (n, bad) => format!("view {i}: {n} ball pixels, {} samples, {bad} pixels with bad values", st.emitted),
+        })
+        .collect();
+    if store.rejected_stale + store.rejected_invalid > 0 {
+        parts.push(format!("the store refused {} stale and {} invalid samples", store.rejected_stale, store.rejected_invalid));
+    }
+    parts.join("; ")
 }
 
 /// Live samples at the latest view's time, the per-view counts, the store's

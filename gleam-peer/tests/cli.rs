@@ -303,7 +303,7 @@ fn a_view_that_misses_the_probe_says_so() {
         dir.path().join("o.exr").to_str().expect("utf-8"),
     ]);
     assert!(!o.status.success());
-    assert!(text(&o).contains("did any view see the probe"), "{}", text(&o));
+    assert!(text(&o).contains("no samples to compose: view 0: the probe is not in the image"), "{}", text(&o));
 }
 
 #[test]

@@ -241,7 +241,7 @@ fn an_8_bit_recording_replays_with_its_clipped_light_recovered() {
         .arg(t.path().join("bad"))
         .output()
         .expect("runs");
-    assert!(!o.status.success() && text(&o).contains("--ldr-exposure 0 must be a positive number"), "{}", text(&o));
+    assert!(!o.status.success() && text(&o).contains("--ldr-exposure 0.0 must be between 1e-12 and 1e12"), "{}", text(&o));
     let host = start_host(&t.path().join("host"), localhost(), |_| {});
     replay_once(&host, &rec, &t.path().join("o"));
 }

@@ -9,6 +9,7 @@ use gleam_core::metrics::{GroundTruth, COMPARISON_WIDTH};
 use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
+use gleam_core::view::{MAX_EXPOSURE, MIN_EXPOSURE};
 use gleam_sim::eval::{evaluate, render_views, CaptureKind, PlainVariants, Row};
 use std::path::{Path, PathBuf};
 
@@ -392,8 +393,8 @@ fn parse_exposure(s: &str) -> std::result::Result<Exposure, String> {
         return Ok(Exposure::Auto);
     }
     match s.parse::<f64>() {
-        Ok(e) if e.is_finite() && e > 0.0 => Ok(Exposure::Factor(e)),
-        _ => Err(format!("`{s}` is neither `auto` nor a positive number")),
+        Ok(e) if (MIN_EXPOSURE..=MAX_EXPOSURE).contains(&e) => Ok(Exposure::Factor(e)),
+        _ => Err(format!("`{s}` is neither `auto` nor a number from {MIN_EXPOSURE:e} to {MAX_EXPOSURE:e} (a view's exposure)")),
     }
 }
 
