@@ -25,6 +25,14 @@ pub enum DemoError {
     /// An argument is out of range.
     #[error("{0}")]
     Argument(String),
+    /// The map cannot be the ground truth the demo compares with.
+    #[error("--env {name}: {source}")]
+    Truth {
+        /// The map's name, as given.
+        name: String,
+        /// Why.
+        source: gleam_core::metrics::GroundTruthError,
+    },
 }
 
 /// `n` viewpoints spread around the probe as people in a room would stand:
@@ -55,6 +63,10 @@ pub fn run(
     if !(1..=64).contains(&views) {
         return Err(DemoError::Argument(format!("--views {views} is out of range (1 to 64)")));
     }
+    // The demo compares with the map itself: say so before rendering
+    // anything if it cannot (too small, or black), naming the map.
+    gleam_core::metrics::GroundTruth::new(env.clone(), gleam_core::metrics::COMPARISON_WIDTH)
+        .map_err(|source| DemoError::Truth { name: env_name.to_string(), source })?;
     std::fs::create_dir_all(out_dir).map_err(|source| files::FileError::Io { path: out_dir.to_path_buf(), source })?;
     let truth = out_dir.join("truth.exr");
     files::write_exr(&truth, env.width, env.height, &env.pixels)?;

@@ -196,6 +196,9 @@ fn bad_inputs_fail_clearly() {
     std::fs::write(&wrong_size, std::fs::read_to_string(&meta).expect("meta").replace("\"width\": 160", "\"width\": 100")).expect("write");
     let not_image = dir.path().join("junk.exr");
     std::fs::write(&not_image, b"definitely not an exr").expect("write");
+    // A 2:1 map too small to compare with at 64 cells across.
+    let small_map = dir.path().join("small-map.exr");
+    files::write_exr(&small_map, 8, 4, &[Vec3::ONE; 32]).expect("write");
     let cases: Vec<(Vec<String>, &str)> = vec![
         (
             vec![
@@ -254,6 +257,16 @@ fn bad_inputs_fail_clearly() {
         (
             vec!["render".into(), "--env".into(), img.display().to_string(), "--out".into(), dir.path().join("x").display().to_string()],
             "twice as wide",
+        ),
+        (
+            vec![
+                "demo".into(),
+                "--env".into(),
+                small_map.display().to_string(),
+                "--out".into(),
+                dir.path().join("d").display().to_string(),
+            ],
+            "small-map.exr: true map is 8x4; it must be W x W/2 with W a multiple of the comparison width 64",
         ),
     ];
     for (args, needle) in cases {
