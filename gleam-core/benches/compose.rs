@@ -6,7 +6,8 @@
 //! --bench compose` prints each time; docs/results.md quotes the ratios.
 //! Pass a filter to run a subset, e.g. `-- compose/fast/SV`. The group
 //! `sampling` times sampling an 8-bit view with and without the halo
-//! recovery of its clipped pixels.
+//! recovery of its clipped pixels, and an HDR view in the stratified and
+//! the merged order.
 
 use criterion::measurement::WallTime;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
@@ -254,6 +255,15 @@ fn bench(c: &mut Criterion) {
             let (_, st) = sample_view(&cap.image, &meta, &opts).expect("sizes match");
             let id = format!("8-bit 640x480/{}/{} ball px, {} clipped", clip.name(), st.footprint, st.clipped);
             g.bench_function(id, |b| b.iter(|| black_box(sample_view(black_box(&cap.image), &meta, &opts).expect("sizes match"))));
+        }
+        // The orders under the same budget, an HDR view: the stratified
+        // subset (the default, the baseline) and flat regions merged.
+        let hdr = capture(&env, &meta, &CaptureOptions::default());
+        for order in [gleam_core::sampling::SampleOrder::Stratified, gleam_core::sampling::SampleOrder::Merged] {
+            let opts = gleam_core::sampling::SamplingOptions { order, ..policy.sampling(0) };
+            let (s, st) = sample_view(&hdr.image, &meta, &opts).expect("sizes match");
+            let id = format!("HDR 640x480/{}/{} ball px, {} samples", order.name(), st.footprint, s.len());
+            g.bench_function(id, |b| b.iter(|| black_box(sample_view(black_box(&hdr.image), &meta, &opts).expect("sizes match"))));
         }
         g.finish();
     }

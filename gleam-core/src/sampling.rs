@@ -83,11 +83,39 @@ pub enum SampleOrder {
     /// direction and the taken pixel's score. With one device 0.0617 and
     /// 0.0737 for the first two.
     Pooled,
+    /// Flat regions merged: where the ball's image is flat, neighbouring
+    /// pixels become one sample; where it is not (a lamp's edge, a window's
+    /// frame), every pixel is a sample of its own. The ball's box is a
+    /// quadtree of aligned blocks of `2^L x 2^L` pixels; a block's *range*
+    /// is `max - min` of `ln(Y + eps)` over its ball pixels (`Y` the
+    /// luminance, `eps = 1e-4` of the ball's mean luminance; infinite when
+    /// it holds a clipped pixel, which stays a sample of its own). With the
+    /// least threshold `tau` for which the largest blocks of range at most
+    /// `tau` are at most `budget`, each such block is a sample: its pixels'
+    /// footprint-weighted mean radiance, direction and score, their summed
+    /// footprint. The budget goes where the light changes: a subset spends
+    /// it evenly, and the holes between a bright source's samples take its
+    /// value or its dark neighbours' by nearness alone. A block's range
+    /// spans the pixels round it too, so a source's dark neighbours stay
+    /// samples of their own, and blocks are then split until each one's
+    /// neighbours are at most one level finer (2:1 balance): otherwise a
+    /// bright source's dense samples take, by nearness, the area of the
+    /// sparse flat ones beside them (lab's SH error at the SV budget: 0.1186
+    /// unbalanced, 0.0982 balanced, 0.0287 with the ring; every pixel
+    /// 0.0251). What the budget leaves over splits the largest blocks,
+    /// coarsest first. (When even the coarsest merge of everything
+    /// unclipped leaves more than `budget`, the stratified subset.)
+    ///
+    /// Not the default: measured (docs/results.md) it lowers the log error
+    /// at the SV budget in 46 of 48 configurations, but in the classroom
+    /// (1280x720 frames, 2000 samples a list: ten pixels a sample) its
+    /// flat blocks grow large and its log error rose from 0.0576 to 0.0714.
+    Merged,
 }
 
 impl SampleOrder {
     /// Every order.
-    pub const ALL: [SampleOrder; 3] = [SampleOrder::CentreFirst, SampleOrder::Stratified, SampleOrder::Pooled];
+    pub const ALL: [SampleOrder; 4] = [SampleOrder::CentreFirst, SampleOrder::Stratified, SampleOrder::Pooled, SampleOrder::Merged];
 
     /// The order named `name` ([`SampleOrder::name`]), if any.
     #[must_use]
@@ -102,6 +130,7 @@ impl SampleOrder {
             SampleOrder::CentreFirst => "centre-first",
             SampleOrder::Stratified => "stratified",
             SampleOrder::Pooled => "pooled",
+            SampleOrder::Merged => "merged",
         }
     }
 }
@@ -266,7 +295,7 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
                     let (dx, dy) = (x - pcx, y - pcy);
                     (dx * dx + dy * dy).to_bits()
                 }
-                SampleOrder::Stratified | SampleOrder::Pooled => bit_reversed_morton(i as u32, j as u32),
+                SampleOrder::Stratified | SampleOrder::Pooled | SampleOrder::Merged => bit_reversed_morton(i as u32, j as u32),
             };
             cands.push(Candidate { key, index: idx, dir: r.as_vec3(), dev, footprint });
         }
@@ -289,6 +318,12 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
         let samples = pooled(&pixels, meta, options, &mut cands, (x0, x1, y0, y1), dev_floor, &mut stats);
         stats.emitted = samples.len();
         return Ok((samples, stats));
+    }
+    if options.order == SampleOrder::Merged && cands.len() > options.budget && options.budget > 0 {
+        if let Some(samples) = merged(&pixels, meta, options, &cands, (x0, x1, y0, y1), dev_floor, &mut stats) {
+            stats.emitted = samples.len();
+            return Ok((samples, stats));
+        }
     }
     if cands.len() > options.budget {
         cands.select_nth_unstable_by_key(options.budget, |c| (c.key, c.index));
@@ -463,6 +498,309 @@ fn pooled(
             }
         })
         .collect()
+}
+
+/// [`SampleOrder::Merged`]: `cands` (more than `options.budget`, in the box
+/// `bounds`) as at most `budget` samples, flat blocks merged; `None` when
+/// no threshold gets there (too many clipped pixels).
+fn merged(
+    pixels: &Pixels<'_>,
+    meta: &ViewMeta,
+    options: &SamplingOptions,
+    cands: &[Candidate],
+    bounds: (usize, usize, usize, usize),
+    dev_floor: f32,
+    stats: &mut SamplingStats,
+) -> Option<Vec<Sample>> {
+    const NONE: u32 = u32::MAX;
+    let (x0, x1, y0, y1) = bounds;
+    let width = meta.intrinsics.width;
+    let (bw, bh) = (x1 - x0, y1 - y0);
+    let side = bw.max(bh).next_power_of_two();
+    let levels = side.trailing_zeros() as usize;
+    let mean_y = cands.iter().map(|c| f64::from(crate::geom::luminance(pixels.get(c.index)))).sum::<f64>() / cands.len() as f64;
+    let eps = (1e-4 * mean_y).max(f64::from(f32::MIN_POSITIVE)) as f32;
+    // Level 0: per pixel of the `side x side` grid, its candidate and its
+    // (min, max) of log luminance; empty cells have (+inf, -inf).
+    let mut cand_at = vec![NONE; side * side];
+    let mut lo = vec![f32::INFINITY; side * side];
+    let mut hi = vec![f32::NEG_INFINITY; side * side];
+    for (n, c) in cands.iter().enumerate() {
+        let (i, j) = (c.index % width - x0, c.index / width - y0);
+        let k = j * side + i;
+        cand_at[k] = n as u32;
+        if pixels.image.is_clipped(c.index) {
+            (lo[k], hi[k]) = (f32::NEG_INFINITY, f32::INFINITY);
+        } else {
+            let l = (crate::geom::luminance(pixels.get(c.index)).max(0.0) + eps).ln();
+            (lo[k], hi[k]) = (l, l);
+        }
+    }
+    // A block's range also spans the pixels round it (each pixel's values
+    // widened to its 3x3 neighbours'): the pixels beside an edge, a bright
+    // source's dark neighbours too, stay samples of their own, so the
+    // source's samples take no more of the map than every pixel would give
+    // them.
+    {
+        let (l0, h0) = (lo.clone(), hi.clone());
+        for y in 0..side {
+            for x in 0..side {
+                if cand_at[y * side + x] == NONE {
+                    continue;
+                }
+                let (mut a, mut b) = (lo[y * side + x], hi[y * side + x]);
+                for yy in y.saturating_sub(1)..(y + 2).min(side) {
+                    for xx in x.saturating_sub(1)..(x + 2).min(side) {
+                        if cand_at[yy * side + xx] != NONE {
+                            a = a.min(l0[yy * side + xx]);
+                            b = b.max(h0[yy * side + xx]);
+                        }
+                    }
+                }
+                lo[y * side + x] = a;
+                hi[y * side + x] = b;
+            }
+        }
+    }
+    // Levels 1..=levels: each block's range (`-inf` when empty, `+inf`
+    // with a clipped pixel).
+    let mut range: Vec<Vec<f32>> = vec![Vec::new(); levels + 1];
+    let (mut plo, mut phi) = (lo, hi);
+    for (l, r) in range.iter_mut().enumerate().skip(1) {
+        let n = side >> l;
+        let (mut clo, mut chi) = (vec![f32::INFINITY; n * n], vec![f32::NEG_INFINITY; n * n]);
+        for j in 0..n {
+            for i in 0..n {
+                let m = 2 * n;
+                let kids = [(2 * j) * m + 2 * i, (2 * j) * m + 2 * i + 1, (2 * j + 1) * m + 2 * i, (2 * j + 1) * m + 2 * i + 1];
+                for k in kids {
+                    clo[j * n + i] = clo[j * n + i].min(plo[k]);
+                    chi[j * n + i] = chi[j * n + i].max(phi[k]);
+                }
+            }
+        }
+        *r = clo.iter().zip(&chi).map(|(&a, &b)| if a > b { f32::NEG_INFINITY } else { b - a }).collect();
+        (plo, phi) = (clo, chi);
+    }
+    let occupied = |l: usize, i: usize, j: usize| -> bool {
+        if l == 0 {
+            cand_at[j * side + i] != NONE
+        } else {
+            range[l][j * (side >> l) + i] > f32::NEG_INFINITY
+        }
+    };
+    // The largest blocks of range at most `tau` (top-down), then split
+    // until every block's edge-neighbours are at most one level finer (a
+    // 2:1 balanced quadtree): the samples' density changes gradually, so
+    // a bright edge's dense samples do not take, by nearness, the area of
+    // the sparse flat samples beside them.
+    let blocks = |tau: f32| -> Vec<(usize, usize, usize)> {
+        let mut out = Vec::new();
+        let mut stack = vec![(levels, 0usize, 0usize)];
+        while let Some((l, i, j)) = stack.pop() {
+            if !occupied(l, i, j) {
+                continue;
+            }
+            if l == 0 || range[l][j * (side >> l) + i] <= tau {
+                out.push((l, i, j));
+                continue;
+            }
+            for (di, dj) in [(1, 1), (0, 1), (1, 0), (0, 0)] {
+                stack.push((l - 1, 2 * i + di, 2 * j + dj));
+            }
+        }
+        out
+    };
+    let leaves = |tau: f32| -> Vec<(usize, usize, usize)> {
+        let mut out = blocks(tau);
+        // Per grid cell, the level of the block holding it (ball pixels only).
+        let mut lev = vec![u8::MAX; side * side];
+        let mark = |lev: &mut [u8], (l, i, j): (usize, usize, usize)| {
+            let n = 1usize << l;
+            for y in j * n..(j + 1) * n {
+                for x in i * n..(i + 1) * n {
+                    if cand_at[y * side + x] != NONE {
+                        lev[y * side + x] = l as u8;
+                    }
+                }
+            }
+        };
+        for &b in &out {
+            mark(&mut lev, b);
+        }
+        loop {
+            let mut next = Vec::with_capacity(out.len());
+            let mut split = false;
+            for &(l, i, j) in &out {
+                if l < 2 {
+                    next.push((l, i, j));
+                    continue;
+                }
+                let n = 1usize << l;
+                let (bx, by) = (i * n, j * n);
+                let mut finest = u8::MAX;
+                for t in 0..n {
+                    let ring = [
+                        (by > 0).then(|| (by - 1) * side + bx + t),
+                        (by + n < side).then(|| (by + n) * side + bx + t),
+                        (bx > 0).then(|| (by + t) * side + bx - 1),
+                        (bx + n < side).then(|| (by + t) * side + bx + n),
+                    ];
+                    for k in ring.into_iter().flatten() {
+                        finest = finest.min(lev[k]);
+                    }
+                }
+                if usize::from(finest) + 1 < l {
+                    split = true;
+                    for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                        let c = (l - 1, 2 * i + di, 2 * j + dj);
+                        if occupied(c.0, c.1, c.2) {
+                            mark(&mut lev, c);
+                            next.push(c);
+                        }
+                    }
+                } else {
+                    next.push((l, i, j));
+                }
+            }
+            out = next;
+            if !split {
+                break;
+            }
+        }
+        out
+    };
+    let mut taus: Vec<f32> = range.iter().skip(1).flatten().copied().filter(|r| r.is_finite()).collect();
+    taus.sort_unstable_by(f32::total_cmp);
+    taus.dedup();
+    if taus.is_empty() {
+        return None;
+    }
+    // Before balancing, a block is one of the largest of range at most
+    // `tau` exactly when `r <= tau < R` (`r` its range, `R` its parent's;
+    // a pixel's `r` is -inf, the top block's `R` +inf), so the count is
+    // `#(r <= tau) - #(R <= tau)`: two sorted lists, no walk.
+    let (mut rs, mut parents) = (Vec::new(), Vec::new());
+    for l in 0..=levels {
+        let n = side >> l;
+        for j in 0..n {
+            for i in 0..n {
+                if !occupied(l, i, j) {
+                    continue;
+                }
+                let r = if l == 0 { f32::NEG_INFINITY } else { range[l][j * n + i] };
+                let big = if l == levels { f32::INFINITY } else { range[l + 1][(j / 2) * (n / 2) + i / 2] };
+                if r.is_finite() || r == f32::NEG_INFINITY {
+                    rs.push(r);
+                    parents.push(big);
+                }
+            }
+        }
+    }
+    rs.sort_unstable_by(f32::total_cmp);
+    parents.sort_unstable_by(f32::total_cmp);
+    let unbalanced = |tau: f32| rs.partition_point(|&r| r <= tau) - parents.partition_point(|&r| r <= tau);
+    let least_unbalanced = |budget: usize| taus.partition_point(|&t| unbalanced(t) > budget).min(taus.len() - 1);
+    // Balancing only adds blocks: aim the count before it at a budget cut
+    // by the excess after it, a few times, then take the next thresholds
+    // in turn (the largest fits). So tau is about, not exactly, the least
+    // that fits.
+    let mut target = options.budget;
+    let mut a = least_unbalanced(target);
+    let mut found = leaves(taus[a]);
+    for _ in 0..6 {
+        if found.len() <= options.budget {
+            break;
+        }
+        target = (target as f64 * options.budget as f64 / found.len() as f64) as usize;
+        a = least_unbalanced(target.max(1)).max(a + 1).min(taus.len() - 1);
+        found = leaves(taus[a]);
+    }
+    while found.len() > options.budget {
+        if a + 1 == taus.len() {
+            return None; // even the coarsest merge leaves too many
+        }
+        a += 1;
+        found = leaves(taus[a]);
+    }
+    // What the budget leaves over goes to the largest blocks, split level
+    // by level from the coarsest, each level's in stratified order (so a
+    // flat region is not left sparser than the budget allows).
+    let mut spare = options.budget - found.len();
+    let mut level = found.iter().map(|b| b.0).max().unwrap_or(0);
+    while level > 0 && spare > 0 {
+        let mut at: Vec<usize> = (0..found.len()).filter(|&k| found[k].0 == level).collect();
+        at.sort_unstable_by_key(|&k| bit_reversed_morton(found[k].1 as u32, found[k].2 as u32));
+        let mut split = vec![false; found.len()];
+        for k in at {
+            let (l, i, j) = found[k];
+            let kids = [(0, 0), (1, 0), (0, 1), (1, 1)].iter().filter(|(di, dj)| occupied(l - 1, 2 * i + di, 2 * j + dj)).count();
+            if kids - 1 > spare {
+                continue;
+            }
+            spare -= kids - 1;
+            split[k] = true;
+        }
+        let mut next = Vec::with_capacity(found.len());
+        for (k, &(l, i, j)) in found.iter().enumerate() {
+            if !split[k] {
+                next.push((l, i, j));
+                continue;
+            }
+            for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                if occupied(l - 1, 2 * i + di, 2 * j + dj) {
+                    next.push((l - 1, 2 * i + di, 2 * j + dj));
+                }
+            }
+        }
+        found = next;
+        level -= 1;
+    }
+    let mut samples = Vec::with_capacity(options.budget);
+    for (l, i, j) in found {
+        let n = 1usize << l;
+        let (mut radiance, mut dir, mut score, mut footprint) = (DVec3::ZERO, DVec3::ZERO, 0.0f64, 0.0f64);
+        let mut clipped = false;
+        let mut first: Option<&Candidate> = None;
+        for y in j * n..((j + 1) * n).min(side) {
+            for x in i * n..((i + 1) * n).min(side) {
+                let m = cand_at[y * side + x];
+                if m == NONE {
+                    continue;
+                }
+                let c = &cands[m as usize];
+                first = Some(first.map_or(c, |f| if (c.key, c.index) < (f.key, f.index) { c } else { f }));
+                let w = f64::from(c.footprint);
+                radiance += pixels.get(c.index).as_dvec3() * w;
+                dir += c.dir.as_dvec3() * w;
+                score += f64::from(options.reliability.score(c.dev, dev_floor)) * w;
+                footprint += w;
+                clipped |= pixels.image.is_clipped(c.index);
+            }
+        }
+        let Some(c) = first else { continue };
+        stats.clipped += usize::from(clipped);
+        let (radiance, dir, reliability) = if footprint > 0.0 {
+            let d = dir.try_normalize().map_or(c.dir, |d| d.as_vec3());
+            ((radiance / footprint).as_vec3(), d, ((score / footprint) as f32).max(crate::reliability::MIN_RELIABILITY))
+        } else {
+            (pixels.get(c.index), c.dir, options.reliability.score(c.dev, dev_floor))
+        };
+        samples.push((
+            (c.key, c.index),
+            Sample {
+                dir,
+                radiance,
+                reliability,
+                footprint_sr: (footprint as f32).clamp(1e-12, 4.0 * std::f32::consts::PI),
+                timestamp_ms: meta.timestamp_ms,
+                source: options.source,
+                clipped,
+            },
+        ));
+    }
+    samples.sort_unstable_by_key(|(k, _)| *k);
+    Some(samples.into_iter().map(|(_, s)| s).collect())
 }
 
 /// The deviation of a point half a pixel from the centre of the ball's

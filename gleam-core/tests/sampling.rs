@@ -316,3 +316,100 @@ proptest! {
         }
     }
 }
+
+/// A view of a dark ceiling with one small lamp, as the ball's image holds
+/// it: radiance 0.05 everywhere, 500 within `lamp` pixels of `(cx, cy)`.
+fn lamp_image(w: usize, h: usize, cx: f32, cy: f32, lamp: f32) -> RgbImage {
+    let mut img = RgbImage::filled(w, h, Vec3::splat(0.05));
+    for (k, p) in img.pixels.iter_mut().enumerate() {
+        let (x, y) = ((k % w) as f32 + 0.5, (k / w) as f32 + 0.5);
+        if (x - cx).hypot(y - cy) < lamp {
+            *p = Vec3::splat(500.0);
+        }
+    }
+    img
+}
+
+#[test]
+fn merged_samples_keep_every_pixel_at_an_edge_and_merge_the_flat_rest() {
+    let meta = view(0.0, 0.0, 0.3);
+    let (cx, cy) = (160.0, 120.0);
+    let img = lamp_image(320, 240, cx + 4.0, cy - 3.0, 3.0);
+    let (all, st_all) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+    let budget = st_all.footprint / 4;
+    let (merged, st) = sample_view(&img, &meta, &opts(budget, SampleOrder::Merged)).expect("sample");
+    assert!(merged.len() <= budget && merged.len() > budget / 2, "{} samples for a budget of {budget}", merged.len());
+    assert_eq!((st.emitted, st.footprint), (merged.len(), st_all.footprint));
+    // Every pixel's footprint and light is in exactly one sample.
+    let footprint = |s: &[gleam_core::sampling::Sample]| s.iter().map(|x| f64::from(x.footprint_sr)).sum::<f64>();
+    let energy = |s: &[gleam_core::sampling::Sample]| s.iter().map(|x| x.radiance.as_dvec3() * f64::from(x.footprint_sr)).sum::<DVec3>();
+    let (fa, fm) = (footprint(&all), footprint(&merged));
+    assert!((fm - fa).abs() < 1e-5 * fa, "footprints {fm} vs {fa}");
+    let (ea, em) = (energy(&all), energy(&merged));
+    assert!((em - ea).abs().max_element() < 1e-4 * ea.max_element(), "energy {em} vs every pixel's {ea}");
+    // No sample averages the lamp with the ceiling: the lamp's samples hold
+    // exactly its pixels' footprint (its flat inside may merge, its edge
+    // may not).
+    let lamp_px: Vec<_> = all.iter().filter(|s| s.radiance.x > 1.0).collect();
+    assert!(lamp_px.len() >= 20, "{} lamp pixels", lamp_px.len());
+    let lamp_fp = |s: &mut dyn Iterator<Item = &gleam_core::sampling::Sample>| s.map(|x| f64::from(x.footprint_sr)).sum::<f64>();
+    let (la, lm) = (lamp_fp(&mut lamp_px.iter().copied()), lamp_fp(&mut merged.iter().filter(|s| s.radiance.x > 1.0)));
+    assert!((la - lm).abs() < 1e-5 * la, "the lamp's samples hold {lm} sr, its pixels {la}");
+    let mixed = merged.iter().filter(|m| m.radiance.x > 0.0501 && m.radiance.x < 499.0).count();
+    assert_eq!(mixed, 0, "no sample averages the lamp with the ceiling");
+    // So the budget went to the flat ceiling: its samples stand for several
+    // pixels each.
+    let dark_merged = merged.iter().filter(|m| m.radiance.x < 1.0).count();
+    let dark_all = all.len() - lamp_px.len();
+    assert!(dark_merged * 3 < dark_all * 2, "{dark_merged} dark samples for {dark_all} dark pixels");
+}
+
+#[test]
+fn merged_samples_are_deterministic_and_whole_above_the_footprint() {
+    let meta = view(30.0, 20.0, 0.35);
+    let img = textured(320, 240);
+    let (a, _) = sample_view(&img, &meta, &opts(700, SampleOrder::Merged)).expect("sample");
+    let (b, _) = sample_view(&img, &meta, &opts(700, SampleOrder::Merged)).expect("sample");
+    assert_eq!(a, b);
+    assert!(a.len() <= 700);
+    assert!(a.iter().all(|s| s.radiance.is_finite() && (s.dir.length() - 1.0).abs() < 1e-5 && s.footprint_sr > 0.0));
+    let (all_m, _) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Merged)).expect("sample");
+    let (all_s, _) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+    assert_eq!(all_m, all_s, "above the footprint every pixel is its own sample, as in the other orders");
+}
+
+#[test]
+fn merged_samples_of_a_constant_image_are_that_constant_and_few() {
+    let meta = view(-40.0, 30.0, 0.35);
+    let c = Vec3::new(0.25, 1.5, 3.0);
+    let img = RgbImage::filled(320, 240, c);
+    let (s, st) = sample_view(&img, &meta, &opts(100, SampleOrder::Merged)).expect("sample");
+    assert!(!s.is_empty() && s.len() <= 100, "{} samples", s.len());
+    assert_eq!(st.emitted, s.len());
+    for x in &s {
+        assert_vec_close!(x.radiance, c, 1e-5);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    /// Any view and budget: at most `budget` merged samples, unit and
+    /// finite, holding every ball pixel's footprint once.
+    #[test]
+    fn merged_samples_fit_any_budget_and_hold_every_pixel(meta in arb_view(), frac in 0.001f64..1.2, lamp in 0.0f32..12.0) {
+        let (w, h) = (meta.intrinsics.width, meta.intrinsics.height);
+        let img = if lamp < 1.0 { textured(w, h) } else { lamp_image(w, h, w as f32 / 2.0 + lamp, h as f32 / 2.0, lamp) };
+        let (all, st_all) = sample_view(&img, &meta, &opts(usize::MAX, SampleOrder::Stratified)).expect("sample");
+        let budget = ((st_all.footprint as f64 * frac) as usize).max(1);
+        let (m, st) = sample_view(&img, &meta, &opts(budget, SampleOrder::Merged)).expect("sample");
+        prop_assert!(m.len() <= budget, "{} samples for {budget}", m.len());
+        prop_assert_eq!(st.emitted, m.len());
+        prop_assert!(m.iter().all(|s| s.radiance.is_finite() && (s.dir.length() - 1.0).abs() < 1e-4));
+        let fa: f64 = all.iter().map(|x| f64::from(x.footprint_sr)).sum();
+        let fm: f64 = m.iter().map(|x| f64::from(x.footprint_sr)).sum();
+        // (A sample's footprint is capped at the whole sphere, 4 pi: a tiny
+        // ball's pixel footprints may sum to more.)
+        let capped = m.iter().any(|x| x.footprint_sr >= 4.0 * PI);
+        prop_assert!(fm <= fa * (1.0 + 1e-5) && (capped || (fa - fm).abs() <= 1e-5 * fa.max(1e-12)), "footprints {} vs {}", fm, fa);
+    }
+}

@@ -53,6 +53,7 @@ enum OrderArg {
     CentreFirst,
     Stratified,
     Pooled,
+    Merged,
 }
 
 /// Policy choice shared by the commands that compose.
@@ -160,6 +161,7 @@ impl PolicyArgs {
                 OrderArg::CentreFirst => SampleOrder::CentreFirst,
                 OrderArg::Stratified => SampleOrder::Stratified,
                 OrderArg::Pooled => SampleOrder::Pooled,
+                OrderArg::Merged => SampleOrder::Merged,
             };
         }
         if let Some(v) = self.fill {

@@ -58,7 +58,7 @@ fn bad_classroom_arguments_are_refused_by_name() {
         (vec!["estimator-error", "--cmp-width", "33"], "comparison width 33 is out of range (an even number, 4 to 1024)"),
         (vec!["estimator-error", "--plain-offset", "1"], "grid offset 1 is out of range (0 to 1 cell, 1 excluded)"),
         (vec!["estimator-error", "--plain-offset", "half"], "`half` is not a number of cells"),
-        (vec!["estimator-error", "--order", "spiral"], "no sample order `spiral`; the orders are centre-first, stratified, pooled"),
+        (vec!["estimator-error", "--order", "spiral"], "no sample order `spiral`; the orders are centre-first, stratified, pooled, merged"),
         (vec!["--ldr-exposure", "-1"], "`-1` is neither `auto` nor a number from 1e-12 to 1e12"),
         (vec!["--ldr-exposure", "1e-300"], "`1e-300` is neither `auto` nor a number from 1e-12 to 1e12"),
         (vec!["classroom", "--clip", "top"], "no clip mode `top`; the modes are bound, halo"),
