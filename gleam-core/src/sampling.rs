@@ -107,9 +107,11 @@ pub enum SampleOrder {
     /// unclipped leaves more than `budget`, the stratified subset.)
     ///
     /// Not the default: measured (docs/results.md) it lowers the log error
-    /// at the SV budget in 46 of 48 configurations, but in the classroom
-    /// (1280x720 frames, 2000 samples a list: ten pixels a sample) its
-    /// flat blocks grow large and its log error rose from 0.0576 to 0.0714.
+    /// of one composition of still views at the SV budget in 46 of 48
+    /// configurations, but in the classroom, whose peers keep six frames of
+    /// four swaying poses, the stratified subset's pixels land on new
+    /// directions in each pose while merged's stay on the same edges: its
+    /// log error rose from 0.0576 to 0.0714.
     Merged,
 }
 
