@@ -106,7 +106,8 @@ pub enum SampleOrder {
     /// coarsest first. (When even the coarsest merge of everything
     /// unclipped leaves more than `budget`, the stratified subset.)
     ///
-    /// Not the default: measured (docs/results.md) it lowers the log error
+    /// Not the policies' default, but `unwrap`'s (`gleam_peer::unwrap::
+    /// STILL_VIEWS_ORDER`): measured (docs/results.md) it lowers the log error
     /// of one composition of still views at the SV budget in 46 of 48
     /// configurations, but in the classroom, whose peers keep six frames of
     /// four swaying poses, the stratified subset's pixels land on new

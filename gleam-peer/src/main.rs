@@ -80,7 +80,8 @@ struct PolicyArgs {
     /// Reliability model.
     #[arg(long, value_enum)]
     reliability: Option<ReliabilityArg>,
-    /// Sample order under the budget.
+    /// Sample order under the budget (default: merged for unwrap and demo, whose views are still; stratified
+    /// for run, a stream of frames; docs/results.md).
     #[arg(long, value_enum)]
     order: Option<OrderArg>,
     /// Composer.
@@ -132,8 +133,14 @@ impl PolicyArgs {
         Ok(())
     }
 
-    fn build(&self) -> Result<(Policy, ComposerKind)> {
+    /// The policy asked for; `still` (unwrap, demo: one estimate from still
+    /// views) takes `unwrap::STILL_VIEWS_ORDER` unless `--order` is given,
+    /// a peer's stream the preset's (stratified).
+    fn build(&self, still: bool) -> Result<(Policy, ComposerKind)> {
         let mut p = Policy::preset(self.policy.as_deref().unwrap_or("SV"))?;
+        if still {
+            p.order = unwrap::STILL_VIEWS_ORDER;
+        }
         if let Some(v) = self.samples {
             p.samples_per_list = v;
         }
@@ -460,7 +467,7 @@ fn try_main() -> Result<()> {
     match cli.command {
         Command::Unwrap { views, policy, out, width, sh, preview, truth, json, scene: Some(scene_path) } => {
             policy.check_scene()?;
-            let (policy, composer) = policy.build()?;
+            let (policy, composer) = policy.build(true)?;
             let scene = gleam_peer::scene::read_scene(&scene_path)?;
             let opts = UnwrapOptions { views, policy, composer, out, width, sh, preview, truth };
             let r = gleam_peer::scene::unwrap_scene(&opts, &scene, composer)?;
@@ -470,7 +477,7 @@ fn try_main() -> Result<()> {
             }
         }
         Command::Unwrap { views, policy, out, width, sh, preview, truth, json, scene: None } => {
-            let (policy, composer) = policy.build()?;
+            let (policy, composer) = policy.build(true)?;
             let r = unwrap::run(&UnwrapOptions { views, policy, composer, out, width, sh, preview, truth })?;
             print_report(&r, json)?;
         }
@@ -584,7 +591,7 @@ fn try_main() -> Result<()> {
             if scene.is_some() {
                 policy.check_scene()?;
             }
-            let (policy, composer) = policy.build()?;
+            let (policy, composer) = policy.build(false)?;
             let plan = match &scene {
                 Some(p) => {
                     let plan = gleam_core::scene::Plan::for_scene(&gleam_peer::scene::read_scene(p)?);
@@ -650,7 +657,7 @@ fn try_main() -> Result<()> {
             }
         }
         Command::Demo { env, views, policy, out, json } => {
-            let (policy, composer) = policy.build()?;
+            let (policy, composer) = policy.build(true)?;
             let (map, name) = load_env(env.as_deref())?;
             let r = demo::run(&map, &name, views, policy, composer, &out)?;
             print_report(&r, json)?;

@@ -8,7 +8,7 @@ use gleam_core::estimate::{Estimate, Estimator, Quality};
 use gleam_core::light::DominantLight;
 use gleam_core::metrics::{ErrorMetrics, GroundTruth, GroundTruthError, COMPARISON_WIDTH};
 use gleam_core::policy::{Policy, PolicyError};
-use gleam_core::sampling::{sample_view, Sample, SamplingError, SamplingStats};
+use gleam_core::sampling::{sample_view, Sample, SampleOrder, SamplingError, SamplingStats};
 use gleam_core::sh::Sh9;
 use gleam_core::sphere::EquirectMap;
 use gleam_core::store::{Batch, SampleStore, StoreStats};
@@ -16,6 +16,16 @@ use gleam_core::view::SanitizeReport;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// The sample order `unwrap` (and `demo`) use unless `--order` says
+/// otherwise: flat regions merged. `unwrap` composes one estimate from
+/// still views, each seen once, where merging lowered the log error at the
+/// SV budget in 46 of 48 configurations against the stratified subset
+/// (docs/results.md, "Flat regions merged"). A peer streams frames of a
+/// moving camera, whose successive poses the stratified subset (the
+/// policies' default, [`SampleOrder::default`]) turns into new directions:
+/// there merging lost (the classroom's log error 0.0714 against 0.0576).
+pub const STILL_VIEWS_ORDER: SampleOrder = SampleOrder::Merged;
 
 /// What `unwrap` was asked to do.
 #[derive(Debug, Clone)]

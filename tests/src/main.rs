@@ -256,7 +256,7 @@ enum Command {
         /// What a clipped pixel of an 8-bit view stands for: halo (the default: recovered from its halo) or bound.
         #[arg(long)]
         clip: Option<ClipMode>,
-        /// Sample order under the budget: centre-first, stratified or pooled (overrides the preset's).
+        /// Sample order under the budget: centre-first, stratified, pooled or merged (default: unwrap's, merged).
         #[arg(long, value_parser = parse_order)]
         order: Option<SampleOrder>,
         /// Also evaluate the plain unwrap binned on a grid offset by this many
@@ -657,9 +657,8 @@ fn try_main() -> Result<()> {
                     FillArg::Exact => gleam_core::compose::FillMode::Exact,
                 };
             }
-            if let Some(v) = order {
-                p.order = v;
-            }
+            // `unwrap`'s order unless asked: these are its errors.
+            p.order = order.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_ORDER);
             if let Some(v) = blend {
                 p.blend = v;
             }
