@@ -89,9 +89,10 @@ pub enum SampleOrder {
     /// quadtree of aligned blocks of `2^L x 2^L` pixels; a block's *range*
     /// is `max - min` of `ln(Y + eps)` over its ball pixels (`Y` the
     /// luminance, `eps = 1e-4` of the ball's mean luminance; infinite when
-    /// it holds a clipped pixel, which stays a sample of its own). With the
-    /// least threshold `tau` for which the largest blocks of range at most
-    /// `tau` are at most `budget`, each such block is a sample: its pixels'
+    /// it holds a clipped pixel, which stays a sample of its own). With about
+    /// the least threshold `tau` for which the largest blocks of range at
+    /// most `tau`, once balanced (below), are at most `budget`, each such
+    /// block is a sample: its pixels'
     /// footprint-weighted mean radiance, direction and score, their summed
     /// footprint. The budget goes where the light changes: a subset spends
     /// it evenly, and the holes between a bright source's samples take its
@@ -338,19 +339,26 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
         .map(|c| {
             let clipped = image.is_clipped(c.index);
             stats.clipped += usize::from(clipped);
-            Sample {
-                dir: c.dir,
-                radiance: pixels.get(c.index),
-                reliability: options.reliability.score(c.dev, dev_floor),
-                footprint_sr: (c.footprint * thinning).clamp(1e-12, 4.0 * std::f32::consts::PI),
-                timestamp_ms: meta.timestamp_ms,
-                source: options.source,
-                clipped,
-            }
+            emit(meta, options, c.dir, pixels.get(c.index), options.reliability.score(c.dev, dev_floor), c.footprint * thinning, clipped)
         })
         .collect();
     stats.emitted = samples.len();
     Ok((samples, stats))
+}
+
+/// The sample a view emits: `footprint` (sr) is kept within `[1e-12, 4 pi]`
+/// (no sample stands for more than the sphere), time and source are the
+/// view's and the options'.
+fn emit(meta: &ViewMeta, options: &SamplingOptions, dir: Vec3, radiance: Vec3, reliability: f32, footprint: f32, clipped: bool) -> Sample {
+    Sample {
+        dir,
+        radiance,
+        reliability,
+        footprint_sr: footprint.clamp(1e-12, 4.0 * std::f32::consts::PI),
+        timestamp_ms: meta.timestamp_ms,
+        source: options.source,
+        clipped,
+    }
 }
 
 /// The values of an image's pixels, its clipped ones recovered when
@@ -490,15 +498,7 @@ fn pooled(
             } else {
                 (pixels.get(c.index), c.dir, own)
             };
-            Sample {
-                dir,
-                radiance,
-                reliability,
-                footprint_sr: (e.footprint as f32).clamp(1e-12, 4.0 * std::f32::consts::PI),
-                timestamp_ms: meta.timestamp_ms,
-                source: options.source,
-                clipped: e.clipped,
-            }
+            emit(meta, options, dir, radiance, reliability, e.footprint as f32, e.clipped)
         })
         .collect()
 }
@@ -789,18 +789,7 @@ fn merged(
         } else {
             (pixels.get(c.index), c.dir, options.reliability.score(c.dev, dev_floor))
         };
-        samples.push((
-            (c.key, c.index),
-            Sample {
-                dir,
-                radiance,
-                reliability,
-                footprint_sr: (footprint as f32).clamp(1e-12, 4.0 * std::f32::consts::PI),
-                timestamp_ms: meta.timestamp_ms,
-                source: options.source,
-                clipped,
-            },
-        ));
+        samples.push(((c.key, c.index), emit(meta, options, dir, radiance, reliability, footprint as f32, clipped)));
     }
     samples.sort_unstable_by_key(|(k, _)| *k);
     Some(samples.into_iter().map(|(_, s)| s).collect())
