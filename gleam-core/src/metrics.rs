@@ -106,15 +106,7 @@ impl GroundTruth {
     /// Prepares `map` (sanitised: finite, non-negative) for comparisons at
     /// comparison width `cmp_width`.
     pub fn new(map: EquirectMap, cmp_width: usize) -> Result<GroundTruth, GroundTruthError> {
-        let cmp_h = cmp_width / 2;
-        let err = GroundTruthError::Size { width: map.width, height: map.height, cmp: cmp_width };
-        if map.height * 2 != map.width || cmp_h == 0 {
-            return Err(err);
-        }
-        let reduced = map.area_average(cmp_width, cmp_h).ok_or(err)?;
-        if reduced.pixels.iter().all(|&c| luminance(c) <= 0.0) {
-            return Err(GroundTruthError::Black);
-        }
+        let reduced = Self::reduced(&map, cmp_width)?;
         let sh = Sh9::project(&map);
         let light = dominant_light(&map);
         let sh_dirs = fibonacci_sphere(SH_DIRECTIONS);
@@ -124,6 +116,28 @@ impl GroundTruth {
         let true_irr =
             sh_dirs.iter().map(|&n| cells.iter().map(|&(d, w)| f64::from(w) * f64::from(n.dot(d).max(0.0))).sum::<f64>() as f32).collect();
         Ok(GroundTruth { map, reduced, sh, light, sh_irr, true_irr, sh_dirs, reduce_tables: Default::default() })
+    }
+
+    /// Whether `map` can be a ground truth at comparison width `cmp_width`
+    /// (what [`GroundTruth::new`] refuses), without preparing it: one pass
+    /// of area averaging, no SH or light.
+    pub fn check(map: &EquirectMap, cmp_width: usize) -> Result<(), GroundTruthError> {
+        Self::reduced(map, cmp_width).map(|_| ())
+    }
+
+    /// `map` reduced to the comparison resolution, or why it cannot be a
+    /// ground truth.
+    fn reduced(map: &EquirectMap, cmp_width: usize) -> Result<EquirectMap, GroundTruthError> {
+        let cmp_h = cmp_width / 2;
+        let err = GroundTruthError::Size { width: map.width, height: map.height, cmp: cmp_width };
+        if map.height * 2 != map.width || cmp_h == 0 {
+            return Err(err);
+        }
+        let reduced = map.area_average(cmp_width, cmp_h).ok_or(err)?;
+        if reduced.pixels.iter().all(|&c| luminance(c) <= 0.0) {
+            return Err(GroundTruthError::Black);
+        }
+        Ok(reduced)
     }
 
     /// Errors of an estimated cubemap.

@@ -65,7 +65,7 @@ pub fn run(
     }
     // The demo compares with the map itself: say so before rendering
     // anything if it cannot (too small, or black), naming the map.
-    gleam_core::metrics::GroundTruth::new(env.clone(), gleam_core::metrics::COMPARISON_WIDTH)
+    gleam_core::metrics::GroundTruth::check(env, gleam_core::metrics::COMPARISON_WIDTH)
         .map_err(|source| DemoError::Truth { name: env_name.to_string(), source })?;
     std::fs::create_dir_all(out_dir).map_err(|source| files::FileError::Io { path: out_dir.to_path_buf(), source })?;
     let truth = out_dir.join("truth.exr");
