@@ -257,13 +257,16 @@ fn bench(c: &mut Criterion) {
             g.bench_function(id, |b| b.iter(|| black_box(sample_view(black_box(&cap.image), &meta, &opts).expect("sizes match"))));
         }
         // The orders under the same budget, an HDR view: the stratified
-        // subset (the default, the baseline) and flat regions merged.
+        // subset (the default, the baseline) and flat regions merged, each
+        // without the deblur (the baseline) and with the default one.
         let hdr = capture(&env, &meta, &CaptureOptions::default());
         for order in [gleam_core::sampling::SampleOrder::Stratified, gleam_core::sampling::SampleOrder::Merged] {
-            let opts = gleam_core::sampling::SamplingOptions { order, ..policy.sampling(0) };
-            let (s, st) = sample_view(&hdr.image, &meta, &opts).expect("sizes match");
-            let id = format!("HDR 640x480/{}/{} ball px, {} samples", order.name(), st.footprint, s.len());
-            g.bench_function(id, |b| b.iter(|| black_box(sample_view(black_box(&hdr.image), &meta, &opts).expect("sizes match"))));
+            for deblur in [0.0, gleam_core::deblur::DEFAULT_BOXES] {
+                let opts = gleam_core::sampling::SamplingOptions { order, deblur, ..policy.sampling(0) };
+                let (s, st) = sample_view(&hdr.image, &meta, &opts).expect("sizes match");
+                let id = format!("HDR 640x480/{}/deblur {deblur}/{} ball px, {} samples", order.name(), st.footprint, s.len());
+                g.bench_function(id, |b| b.iter(|| black_box(sample_view(black_box(&hdr.image), &meta, &opts).expect("sizes match"))));
+            }
         }
         g.finish();
     }

@@ -14,6 +14,7 @@
 //! * [`reliability`]: reliability models (the paper's and ours).
 //! * [`sampling`]: pixels on the probe to radiance samples.
 //! * [`declip`]: clipped light recovered from its halo, before sampling.
+//! * [`deblur`]: the blur of pixel and reconstruction undone, before sampling.
 //! * [`scene`]: scene-driven plans: compute only what the scene can show.
 //! * [`store`]: the sample store (age, capacity, per source).
 //! * [`compose`]: the reference and fast composers.
@@ -33,6 +34,7 @@ pub mod capture;
 pub mod clock;
 pub mod compose;
 pub mod cubemap;
+pub mod deblur;
 pub mod declip;
 pub mod estimate;
 pub mod geom;

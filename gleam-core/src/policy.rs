@@ -11,6 +11,7 @@
 //! | MV5 | 2000 | 200  | 64  |
 
 use crate::compose::{Blend, ComposeParams, FillMode, MAX_FACE_RES};
+use crate::deblur::{DEFAULT_BOXES, MAX_BOXES};
 use crate::declip::ClipMode;
 use crate::reliability::Reliability;
 use crate::sampling::{SampleOrder, SamplingOptions, SourceId};
@@ -48,6 +49,15 @@ pub struct Policy {
     /// What a clipped pixel's value stands for ([`crate::declip`]).
     #[serde(default)]
     pub clip: ClipMode,
+    /// Pixel boxes of blur undone before sampling ([`crate::deblur`]; 0:
+    /// none).
+    #[serde(default = "default_deblur")]
+    pub deblur: f32,
+}
+
+/// [`Policy::deblur`] when a policy's JSON leaves it out.
+fn default_deblur() -> f32 {
+    DEFAULT_BOXES
 }
 
 /// Why a policy was rejected.
@@ -94,13 +104,21 @@ impl Policy {
             fill: FillMode::default(),
             blend: Blend::default(),
             clip: ClipMode::default(),
+            deblur: DEFAULT_BOXES,
         }
     }
 
     /// The sampling options of a frame from `source` under this policy.
     #[must_use]
     pub fn sampling(&self, source: SourceId) -> SamplingOptions {
-        SamplingOptions { budget: self.samples_per_list, order: self.order, reliability: self.reliability, source, clip: self.clip }
+        SamplingOptions {
+            budget: self.samples_per_list,
+            order: self.order,
+            reliability: self.reliability,
+            source,
+            clip: self.clip,
+            deblur: self.deblur,
+        }
     }
 
     /// The named preset (case-insensitive).
@@ -131,6 +149,7 @@ impl Policy {
         range((1..=MAX_FACE_RES).contains(&self.face_res), "face_res", self.face_res, "1 to 2048")?;
         range(self.radius >= 1.0 && self.radius <= 64.0, "radius", self.radius, "1 to 64 texels")?;
         range(self.sharpness >= 0.0 && self.sharpness <= 8.0, "sharpness", self.sharpness, "0 to 8")?;
+        range((0.0..=MAX_BOXES).contains(&self.deblur), "deblur", self.deblur, "0 to 4 pixel boxes")?;
         range((1..=100_000_000).contains(&self.capacity), "capacity", self.capacity, "1 to 100 000 000")?;
         range((1..=3_600_000).contains(&self.update_interval_ms), "update_interval_ms", self.update_interval_ms, "1 to 3 600 000")?;
         Ok(())

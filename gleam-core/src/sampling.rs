@@ -7,6 +7,7 @@
 //! (`cos theta = -d . n`), is 0 at the ball's centre and approaches pi at
 //! the rim.
 
+use crate::deblur::{DeblurStats, Deblurred};
 use crate::declip::{ClipMode, Recovered, RecoveryStats, Region};
 use crate::geom::{angle_between, intersect_sphere, reflect64};
 use crate::reliability::Reliability;
@@ -153,6 +154,9 @@ pub struct SamplingOptions {
     /// What a clipped pixel's value stands for: its bound, or light
     /// recovered from the halo round its clipped region.
     pub clip: ClipMode,
+    /// Pixel boxes of blur undone before sampling ([`crate::deblur`]; 0:
+    /// none). Finite, 0 to [`crate::deblur::MAX_BOXES`].
+    pub deblur: f32,
 }
 
 /// What a sampling pass saw.
@@ -175,6 +179,9 @@ pub struct SamplingStats {
     /// What recovering the clipped pixels did ([`ClipMode::Halo`]; all zero
     /// for [`ClipMode::Bound`] and for images with nothing clipped).
     pub clip_recovery: RecoveryStats,
+    /// What undoing the blur did (all zero with [`SamplingOptions::deblur`]
+    /// 0).
+    pub deblur: DeblurStats,
 }
 
 /// Errors of [`sample_view`].
@@ -268,6 +275,10 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
     let bw = x1 - x0;
     // The ball's pixels in the box, for the clipped regions' halos.
     let mut on_ball = vec![false; if options.clip == ClipMode::Halo && !image.clipped.is_empty() { bw * (y1 - y0) } else { 0 }];
+    // The ball's pixels' reflected solid angles in the box, for the deblur
+    // (0 elsewhere and where the value is bad).
+    let deblur = options.deblur.is_finite() && options.deblur > 0.0;
+    let mut solid_angle = vec![0.0f32; if deblur { bw * (y1 - y0) } else { 0 }];
     for j in y0..y1 {
         for i in x0..x1 {
             let (x, y) = (i as f64 + 0.5, j as f64 + 0.5);
@@ -301,6 +312,9 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
                 }
                 SampleOrder::Stratified | SampleOrder::Pooled | SampleOrder::Merged => bit_reversed_morton(i as u32, j as u32),
             };
+            if let Some(o) = solid_angle.get_mut((j - y0) * bw + (i - x0)) {
+                *o = footprint;
+            }
             cands.push(Candidate { key, index: idx, dir: r.as_vec3(), dev, footprint });
         }
     }
@@ -317,7 +331,12 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
         stats.clip_recovery = r.stats;
         r
     });
-    let pixels = Pixels { image, recovered: recovered.as_ref() };
+    let deblurred = (deblur && !cands.is_empty()).then(|| {
+        let d = crate::deblur::deblur(image, Region { x0, x1, y0, y1 }, &solid_angle, options.deblur);
+        stats.deblur = d.stats;
+        d
+    });
+    let pixels = Pixels { image, recovered: recovered.as_ref(), deblurred: deblurred.as_ref() };
     if options.order == SampleOrder::Pooled && cands.len() > options.budget && options.budget > 0 {
         let samples = pooled(&pixels, meta, options, &mut cands, (x0, x1, y0, y1), dev_floor, &mut stats);
         stats.emitted = samples.len();
@@ -362,19 +381,24 @@ fn emit(meta: &ViewMeta, options: &SamplingOptions, dir: Vec3, radiance: Vec3, r
 }
 
 /// The values of an image's pixels, its clipped ones recovered when
-/// [`ClipMode::Halo`] found something to recover.
+/// [`ClipMode::Halo`] found something to recover, the others deblurred when
+/// asked.
 struct Pixels<'a> {
     /// The image as given.
     image: &'a RgbImage,
     /// The probe's box with the clipped pixels raised, if any were.
     recovered: Option<&'a Recovered>,
+    /// The probe's box deblurred ([`SamplingOptions::deblur`] above 0).
+    deblurred: Option<&'a Deblurred>,
 }
 
 impl Pixels<'_> {
     /// The value of pixel `index` (a ball pixel: inside the probe's box).
     fn get(&self, index: usize) -> Vec3 {
-        match self.recovered {
-            Some(r) if self.image.is_clipped(index) => r.get(index % self.image.width, index / self.image.width),
+        let (x, y) = (index % self.image.width, index / self.image.width);
+        match (self.recovered, self.deblurred) {
+            (Some(r), _) if self.image.is_clipped(index) => r.get(x, y),
+            (_, Some(d)) => d.get(x, y),
             _ => self.image.pixels[index],
         }
     }

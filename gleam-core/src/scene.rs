@@ -294,6 +294,11 @@ impl Plan {
             // Irradiance needs every pixel's light, not each pixel's own
             // direction: pool the ball pixels not taken into the taken ones.
             policy.order = crate::sampling::SampleOrder::Pooled;
+            // Undoing the blur sharpens detail no matte material shows
+            // (measured, `gleam-sim scene-bench --only "all matte"`: SH
+            // irradiance error 0.0057 with it, 0.0050 without).
+            policy.deblur = 0.0;
+            omitted.push("deblur: it sharpens detail that no matte material shows".into());
             omitted.push(format!(
                 "point samples: each of the {samples} samples a frame pools the ball pixels nearest it (order pooled), so no pixel's light falls between samples"
             ));

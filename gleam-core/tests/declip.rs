@@ -219,8 +219,14 @@ fn sampling_recovers_the_clipped_pixels_of_a_rendered_view() {
     });
     let meta = ViewMeta::looking_at_probe(320, 240, 50.0, DVec3::ZERO, 0.03, 20.0, 25.0, 0.25);
     let c = capture(&env, &meta, &CaptureOptions { ldr_exposure: Some(1.0), ..CaptureOptions::default() });
-    let opts =
-        |clip| SamplingOptions { budget: usize::MAX, order: SampleOrder::Stratified, reliability: Reliability::default(), source: 0, clip };
+    let opts = |clip| SamplingOptions {
+        budget: usize::MAX,
+        order: SampleOrder::Stratified,
+        reliability: Reliability::default(),
+        source: 0,
+        clip,
+        deblur: 0.0,
+    };
     let (bound, sb) = sample_view(&c.image, &c.meta, &opts(ClipMode::Bound)).expect("sample");
     let (halo, sh) = sample_view(&c.image, &c.meta, &opts(ClipMode::Halo)).expect("sample");
     assert_eq!(bound.len(), halo.len());

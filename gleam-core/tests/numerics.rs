@@ -51,6 +51,8 @@ fn opts() -> SamplingOptions {
         reliability: Reliability::Paper,
         source: 1,
         clip: Default::default(),
+        // The default: the extreme inputs go through the deblur too.
+        deblur: gleam_core::deblur::DEFAULT_BOXES,
     }
 }
 

@@ -17,7 +17,7 @@ fn view(az: f64, el: f64, dist: f64) -> ViewMeta {
 }
 
 fn opts(budget: usize, order: SampleOrder) -> SamplingOptions {
-    SamplingOptions { budget, order, reliability: Reliability::PoseSensitivity, source: 3, clip: Default::default() }
+    SamplingOptions { budget, order, reliability: Reliability::PoseSensitivity, source: 3, clip: Default::default(), deblur: 0.0 }
 }
 
 #[test]

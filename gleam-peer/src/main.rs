@@ -100,6 +100,10 @@ struct PolicyArgs {
     /// round its clipped region) or bound (the clip level, a lower bound; docs/results.md).
     #[arg(long)]
     clip: Option<ClipMode>,
+    /// Pixel boxes of blur undone in each view before sampling, 0 to 4: 2 (the default) undoes the pixel's own
+    /// box and the composer's reconstruction, 0 nothing (docs/results.md).
+    #[arg(long, allow_negative_numbers = true)]
+    deblur: Option<f32>,
 }
 
 impl PolicyArgs {
@@ -118,6 +122,7 @@ impl PolicyArgs {
             ("--fill", self.fill.is_some()),
             ("--blend", self.blend.is_some()),
             ("--clip", self.clip.is_some()),
+            ("--deblur", self.deblur.is_some()),
         ];
         flags.into_iter().filter(|(_, given)| *given).map(|(name, _)| name).collect()
     }
@@ -183,6 +188,9 @@ impl PolicyArgs {
         }
         if let Some(v) = self.clip {
             p.clip = v;
+        }
+        if let Some(v) = self.deblur {
+            p.deblur = v;
         }
         p.validate()?;
         let c = match self.composer {

@@ -292,7 +292,7 @@ pub fn format_report(r: &UnwrapReport) -> String {
     let p = &r.policy;
     let _ = writeln!(
         s,
-        "policy: {} samples/list, age {} ms, face {} px, radius {} texels, reliability {}, order {}, clipped pixels: {}; composer {}, blend {}",
+        "policy: {} samples/list, age {} ms, face {} px, radius {} texels, reliability {}, order {}, clipped pixels: {}, deblur {} boxes; composer {}, blend {}",
         p.samples_per_list,
         p.max_age_ms,
         p.face_res,
@@ -300,6 +300,7 @@ pub fn format_report(r: &UnwrapReport) -> String {
         p.reliability.name(),
         p.order.name(),
         p.clip.name(),
+        p.deblur,
         r.composer,
         p.blend.name()
     );

@@ -215,6 +215,7 @@ pub fn clipped_energy(env: &EquirectMap, n: usize) -> anyhow::Result<ClippedEner
         reliability: Default::default(),
         source: 0,
         clip: gleam_core::declip::ClipMode::Bound,
+        deblur: 0.0,
     };
     let halo = gleam_core::sampling::SamplingOptions { clip: gleam_core::declip::ClipMode::Halo, ..opts };
     let mut e = ClippedEnergy { pixels: 0, clipped: 0, clipped_share: 0.0, clipped_ratio: 0.0, unclipped_ratio: 0.0, recovered_ratio: 0.0 };

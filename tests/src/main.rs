@@ -64,6 +64,9 @@ struct ClassroomArgs {
     /// What a clipped pixel of an 8-bit frame stands for: halo (the default: recovered from its halo) or bound.
     #[arg(long)]
     clip: Option<ClipMode>,
+    /// Pixel boxes of blur undone in every frame before sampling (0 to 4; default 2; 0: none).
+    #[arg(long, allow_negative_numbers = true)]
+    deblur: Option<f32>,
     /// Seconds to run.
     #[arg(long, default_value_t = 6.0)]
     duration: f64,
@@ -256,6 +259,9 @@ enum Command {
         /// What a clipped pixel of an 8-bit view stands for: halo (the default: recovered from its halo) or bound.
         #[arg(long)]
         clip: Option<ClipMode>,
+        /// Pixel boxes of blur undone in each view before sampling (0 to 4; default 2; 0: none).
+        #[arg(long)]
+        deblur: Option<f32>,
         /// Sample order under the budget: centre-first, stratified, pooled or merged (default: unwrap's, merged).
         #[arg(long, value_parser = parse_order)]
         order: Option<SampleOrder>,
@@ -425,6 +431,9 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
     }
     if let Some(c) = a.clip {
         cfg.policy.clip = c;
+    }
+    if let Some(d) = a.deblur {
+        cfg.policy.deblur = d;
     }
     cfg.ldr_exposure = a.ldr_exposure.map(|e| match e {
         Exposure::Auto => gleam_sim::eval::auto_exposure(&cfg.env),
@@ -631,6 +640,7 @@ fn try_main() -> Result<()> {
             fill,
             blend,
             clip,
+            deblur,
             order,
             plain_offset,
             plain_footprint,
@@ -664,6 +674,9 @@ fn try_main() -> Result<()> {
             }
             if let Some(v) = clip {
                 p.clip = v;
+            }
+            if let Some(v) = deblur {
+                p.deblur = v;
             }
             p.validate()?;
             let mut rows = Vec::new();
