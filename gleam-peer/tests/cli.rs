@@ -224,6 +224,14 @@ fn bad_inputs_fail_clearly() {
         ),
         (vec!["unwrap".into(), "--view".into(), "no-colon-here".into(), "--out".into(), out_s.into()], "IMAGE:META"),
         (
+            vec!["unwrap".into(), "--view".into(), good_view.clone(), "--deblur".into(), "-1".into(), "--out".into(), out_s.into()],
+            "policy field `deblur` = -1 is out of range (0 to 4 pixel boxes)",
+        ),
+        (
+            vec!["unwrap".into(), "--view".into(), good_view.clone(), "--deblur".into(), "NaN".into(), "--out".into(), out_s.into()],
+            "`deblur` = NaN is out of range",
+        ),
+        (
             vec!["unwrap".into(), "--view".into(), good_view.clone(), "--policy".into(), "MV9".into(), "--out".into(), out_s.into()],
             "unknown policy",
         ),
