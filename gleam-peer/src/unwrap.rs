@@ -325,6 +325,15 @@ pub fn format_report(r: &UnwrapReport) -> String {
                 cr.at_bound
             );
         }
+        let db = &v.sampling.deblur;
+        if db.exchanges > 0 {
+            let _ = writeln!(
+                s,
+                "view {k}: deblurred by {} exchanges between neighbouring ball pixels ({} held at the bound: a pixel keeps a quarter of its value)",
+                db.exchanges,
+                db.limited
+            );
+        }
         if v.sampling.unpooled > 0 {
             let _ = writeln!(s, "view {k}: {} ball pixels joined no pooled sample (not connected to a taken pixel)", v.sampling.unpooled);
         }
