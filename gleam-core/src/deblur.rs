@@ -47,7 +47,9 @@
 //! where it was; 1, 3 and 4 boxes: figures there. Sensor noise is
 //! amplified too, by about `1 + n / 6` in standard deviation: with noisy
 //! views of a low-contrast map it can raise the log error (measured there);
-//! `deblur = 0` turns it off.
+//! `deblur = 0` turns it off. It assumes frames as a sensor records them:
+//! frames a camera's image processor has already sharpened hold less of
+//! the blur (not measured here: the synthetic views are not sharpened).
 
 use crate::declip::Region;
 use crate::view::RgbImage;
