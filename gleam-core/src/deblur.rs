@@ -56,11 +56,12 @@ use crate::view::RgbImage;
 use glam::Vec3;
 
 /// Pixel boxes undone by default: the pixel's own and the composer's
-/// reconstruction (the module's derivation; chosen by measured error).
+/// reconstruction (the module's derivation, checked by measured error).
 pub const DEFAULT_BOXES: f32 = 2.0;
 
-/// The most boxes a policy may undo: beyond it the formula's second-order
-/// model no longer holds, and every edge rings.
+/// The most boxes a policy may undo: twice the derivation's two, past
+/// which the second-order model is far from what it was made for (and
+/// noise grows as `1 + n / 6`).
 pub const MAX_BOXES: f32 = 4.0;
 
 /// The least part of its value a pixel keeps, however bright its
