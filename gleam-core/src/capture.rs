@@ -134,6 +134,8 @@ pub fn capture(env: &EquirectMap, meta: &ViewMeta, opts: &CaptureOptions) -> Cap
         }
     }
     let mut out_meta = *meta;
+    // The view says what noise it holds, as a camera's raw metadata does.
+    out_meta.noise = opts.noise.map(|n| crate::view::NoiseProfile { shot: f64::from(n.shot), read: f64::from(n.read) });
     match opts.ldr_exposure {
         Some(e) => {
             out_meta.exposure = e;

@@ -33,6 +33,14 @@
 //! (the log error there would be larger than the blur's). Limited
 //! exchanges are counted. Channels are done each on its own.
 //!
+//! **Noise left alone.** When the view gives its camera's noise
+//! ([`crate::view::NoiseProfile`]: a pixel of radiance `v` has variance
+//! `σ² = a v + b`), the difference of two pixels holding the same light has
+//! standard deviation `sqrt(σ_k² + σ_q²)`, and an exchange moves only the
+//! part of `v_k - v_q` beyond [`NOISE_ALLOWANCE`] of it (a soft threshold,
+//! per channel): differences the noise alone could make are not sharpened.
+//! Without a profile every difference is taken as light.
+//!
 //! **What takes no part.** Pixels off the ball (`Ω = 0`: not this scene)
 //! and clipped pixels (their value is a bound, or light recovered from the
 //! halo, [`crate::declip`]) exchange nothing; nor do their neighbours with
@@ -44,9 +52,10 @@
 //! ball pixel of 1 to 8 views of the ten shared maps (four of them never
 //! used to choose anything), HDR and 8-bit, it lowers the log error of
 //! both composers in all 80 configurations and leaves the SH error about
-//! where it was; 1, 3 and 4 boxes: figures there. Sensor noise is
-//! amplified too, by about `1 + n / 6` in standard deviation: with noisy
-//! views of a low-contrast map it can raise the log error (measured there);
+//! where it was; 1, 3 and 4 boxes: figures there. Sensor noise of a view
+//! without a profile is amplified too, by about `1 + n / 6` in standard
+//! deviation: with noisy views of a low-contrast map it can raise the log
+//! error (measured there; with the profile, the allowance takes that back);
 //! `deblur = 0` turns it off. It assumes frames as a sensor records them:
 //! frames a camera's image processor has already sharpened hold less of
 //! the blur (not measured here: the synthetic views are not sharpened).
@@ -67,6 +76,12 @@ pub const MAX_BOXES: f32 = 4.0;
 /// The least part of its value a pixel keeps, however bright its
 /// neighbours.
 pub const KEEP: f32 = 0.25;
+
+/// Standard deviations of a pair's difference that the deblur leaves to
+/// noise when the view gives its noise profile (measured, docs/results.md:
+/// of 1, 2 and 3, 2 was the lowest log error or within 0.001 of it in every
+/// case tried).
+pub const NOISE_ALLOWANCE: f32 = 2.0;
 
 /// What [`deblur`] did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
@@ -101,11 +116,13 @@ impl Deblurred {
 /// `image`. `solid_angle[(y - y0) * width + (x - x0)]` is each pixel's
 /// reflected solid angle: positive for the pixels that take part (the
 /// ball's, with finite non-negative values), zero for the rest, which are
-/// copied as they are. `boxes` must be finite and non-negative (0: a copy);
-/// `image`'s pixels in the region finite and non-negative where
-/// `solid_angle` is positive.
+/// copied as they are. `noise`: `(a, b)` when the variance of a pixel of
+/// radiance `v` is known to be `a v + b` (each finite, non-negative), else
+/// `None`. `boxes` must be finite and non-negative (0: a copy); `image`'s
+/// pixels in the region finite and non-negative where `solid_angle` is
+/// positive.
 #[must_use]
-pub fn deblur(image: &RgbImage, region: Region, solid_angle: &[f32], boxes: f32) -> Deblurred {
+pub fn deblur(image: &RgbImage, region: Region, solid_angle: &[f32], boxes: f32, noise: Option<(f32, f32)>) -> Deblurred {
     let (w, h) = (region.width(), region.y1.saturating_sub(region.y0));
     let at = |x: usize, y: usize| (region.y0 + y) * image.width + region.x0 + x;
     let mut pixels: Vec<Vec3> = (0..w * h).map(|k| image.pixels[at(k % w, k / w)]).collect();
@@ -133,7 +150,14 @@ pub fn deblur(image: &RgbImage, region: Region, solid_angle: &[f32], boxes: f32)
                 let (ok, oq) = (solid_angle[k], solid_angle[q]);
                 // Light from q to k (negative: from k to q), each giver
                 // keeping its share.
-                let f = (vk - vq) * (c * ok.min(oq));
+                let dv = match noise {
+                    Some((a, b)) => {
+                        let allow = (vk * a + vq * a + Vec3::splat(2.0 * b)).max(Vec3::ZERO).powf(0.5) * NOISE_ALLOWANCE;
+                        (vk - vq).signum() * ((vk - vq).abs() - allow).max(Vec3::ZERO)
+                    }
+                    None => vk - vq,
+                };
+                let f = dv * (c * ok.min(oq));
                 let limit_k = vk * (most * ok);
                 let limit_q = vq * (most * oq);
                 let limited = f.min(limit_q).max(-limit_k);

@@ -332,7 +332,10 @@ pub fn sample_view(image: &RgbImage, meta: &ViewMeta, options: &SamplingOptions)
         r
     });
     let deblurred = (deblur && !cands.is_empty()).then(|| {
-        let d = crate::deblur::deblur(image, Region { x0, x1, y0, y1 }, &solid_angle, options.deblur);
+        // The camera's noise in radiance: x = v e has variance shot x + read²,
+        // so v has (shot / e) v + (read / e)².
+        let noise = meta.noise.map(|n| ((n.shot / meta.exposure) as f32, ((n.read / meta.exposure).powi(2)) as f32));
+        let d = crate::deblur::deblur(image, Region { x0, x1, y0, y1 }, &solid_angle, options.deblur, noise);
         stats.deblur = d.stats;
         d
     });

@@ -3,7 +3,8 @@
 //! The metadata is the JSON of `docs/conventions.md`:
 //! `{"width", "height", "fx", "fy", "cx", "cy",
 //!   "world_from_camera": {"rotation": [9, row-major], "translation": [3]},
-//!   "probe": {"center": [3], "radius": r}, "timestamp_ms"?, "exposure"?}`.
+//!   "probe": {"center": [3], "radius": r}, "timestamp_ms"?, "exposure"?,
+//!   "noise"?: {"shot", "read"}}`.
 //! Camera: pinhole with OpenCV axes (x right, y down, z forward); the centre
 //! of pixel `(i, j)` is at `(i + 0.5, j + 0.5)`.
 
@@ -121,6 +122,24 @@ pub struct ProbeJson {
     pub radius: f64,
 }
 
+/// A camera's noise: a recorded linear value `x` (radiance times exposure,
+/// before any 8-bit encoding) has variance `shot x + read²`, the model of
+/// DNG's `NoiseProfile` tag. Optional in a view: the deblur
+/// ([`crate::deblur`]) leaves differences within this noise alone.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseProfile {
+    /// Shot-noise gain (variance per unit of `x`), 0 to [`MAX_NOISE`].
+    pub shot: f64,
+    /// Read-noise standard deviation (units of `x`), 0 to [`MAX_NOISE`].
+    pub read: f64,
+}
+
+/// The largest noise figure a view may give (either of
+/// [`NoiseProfile`]'s): far above any camera's, low enough that every
+/// variance stays finite in f32.
+pub const MAX_NOISE: f64 = 1e6;
+
 /// View metadata exactly as in the JSON file.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -147,6 +166,9 @@ pub struct ViewMetaJson {
     /// Exposure: 8-bit images hold `srgb(radiance * exposure)` (optional; 1 when absent).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exposure: Option<f64>,
+    /// The camera's noise (optional; unknown when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseProfile>,
 }
 
 /// Pinhole intrinsics (OpenCV axes).
@@ -198,6 +220,8 @@ pub struct ViewMeta {
     pub timestamp_ms: i64,
     /// Exposure multiplier of 8-bit images.
     pub exposure: f64,
+    /// The camera's noise, if the view says.
+    pub noise: Option<NoiseProfile>,
 }
 
 /// Why view metadata was rejected. Each variant names the field.
@@ -237,6 +261,14 @@ pub enum ViewError {
         orthogonality_error: f64,
         /// The determinant.
         det: f64,
+    },
+    /// A noise figure is negative, too large or NaN.
+    #[error("field `{field}` must be between 0 and {MAX_NOISE:e}, got {value:?}")]
+    Noise {
+        /// The field (`noise.shot` or `noise.read`).
+        field: &'static str,
+        /// Its value.
+        value: f64,
     },
     /// The camera centre is inside (or on) the probe sphere.
     #[error("the camera centre is inside the probe (distance {distance} m <= radius {radius} m)")]
@@ -313,6 +345,13 @@ impl ViewMeta {
             Some(value) => return Err(ViewError::Exposure { value }),
             None => 1.0,
         };
+        if let Some(n) = raw.noise {
+            for (field, value) in [("noise.shot", n.shot), ("noise.read", n.read)] {
+                if !(0.0..=MAX_NOISE).contains(&value) {
+                    return Err(ViewError::Noise { field, value });
+                }
+            }
+        }
         let r = raw.world_from_camera.rotation;
         // Row-major input; glam is column-major.
         let rotation = DMat3::from_cols_array(&r).transpose();
@@ -337,6 +376,7 @@ impl ViewMeta {
             probe_radius: radius,
             timestamp_ms: raw.timestamp_ms.unwrap_or(0),
             exposure,
+            noise: raw.noise,
         })
     }
 
@@ -355,6 +395,7 @@ impl ViewMeta {
             probe: ProbeJson { center: self.probe_center.to_array(), radius: self.probe_radius },
             timestamp_ms: Some(self.timestamp_ms),
             exposure: Some(self.exposure),
+            noise: self.noise,
         }
     }
 
@@ -400,6 +441,7 @@ impl ViewMeta {
             probe_radius,
             timestamp_ms: 0,
             exposure: 1.0,
+            noise: None,
         }
     }
 }

@@ -36,7 +36,7 @@ fn one_box_undoes_a_pixels_box_of_a_quadratic_exactly() {
     let u = |x: f64, y: f64| a + s2 * ((x - 8.0).powi(2) + (y - 6.0).powi(2));
     let v = image(17, 13, |x, y| u(x, y) + s2 / 6.0);
     let omega = vec![1.0f32; 17 * 13];
-    let d = deblur(&v, whole(&v), &omega, 1.0);
+    let d = deblur(&v, whole(&v), &omega, 1.0, None);
     for y in 1..12 {
         for x in 1..16 {
             assert_close!(d.get(x, y).x, u(x as f64, y as f64), 2e-5);
@@ -49,11 +49,11 @@ fn one_box_undoes_a_pixels_box_of_a_quadratic_exactly() {
 fn flat_and_linear_images_are_unchanged() {
     let flat = image(9, 9, |_, _| 3.5);
     let omega: Vec<f32> = (0..81).map(|k| 0.5 + (k % 7) as f32 * 0.1).collect();
-    let d = deblur(&flat, whole(&flat), &omega, 2.0);
+    let d = deblur(&flat, whole(&flat), &omega, 2.0, None);
     assert!(d.pixels.iter().all(|p| *p == Vec3::splat(3.5)), "a flat image changed");
     // A ramp: the Laplacian is zero inside (equal footprints).
     let ramp = image(9, 9, |x, y| 5.0 + 0.2 * x - 0.1 * y);
-    let d = deblur(&ramp, whole(&ramp), &[1.0; 81], 2.0);
+    let d = deblur(&ramp, whole(&ramp), &[1.0; 81], 2.0, None);
     for y in 1..8 {
         for x in 1..8 {
             assert_vec_close!(d.get(x, y), ramp.pixels[y * 9 + x], 2e-6);
@@ -65,7 +65,7 @@ fn flat_and_linear_images_are_unchanged() {
 fn an_edge_is_steepened_within_the_keep_bound_and_far_pixels_stay() {
     // Dark 1 | bright 100, along x at 4|5.
     let v = image(10, 5, |x, _| if x < 4.5 { 1.0 } else { 100.0 });
-    let d = deblur(&v, whole(&v), &[1.0; 50], 2.0);
+    let d = deblur(&v, whole(&v), &[1.0; 50], 2.0, None);
     let (dark, bright) = (d.get(4, 2).x, d.get(5, 2).x);
     assert!((KEEP - 1e-6..1.0).contains(&dark), "dark edge pixel {dark}");
     assert!(bright > 100.0, "bright edge pixel {bright}");
@@ -80,7 +80,7 @@ fn an_edge_is_steepened_within_the_keep_bound_and_far_pixels_stay() {
 #[test]
 fn zero_boxes_is_a_copy() {
     let v = image(6, 4, |x, y| 1.0 + x * y);
-    let d = deblur(&v, whole(&v), &[1.0; 24], 0.0);
+    let d = deblur(&v, whole(&v), &[1.0; 24], 0.0, None);
     assert_eq!(d.pixels, v.pixels);
     assert_eq!(d.stats.exchanges, 0);
 }
@@ -97,6 +97,7 @@ proptest! {
         omega in proptest::collection::vec(prop_oneof![Just(0.0f32), 0.01f32..10.0], 48),
         clipped in proptest::collection::vec(proptest::bool::weighted(0.15), 48),
         boxes in 0.0f32..4.0,
+        noise in proptest::option::of((0.0f32..10.0, 0.0f32..10.0)),
     ) {
         let (w, h) = (8, 6);
         let mut v = RgbImage::filled(w, h, Vec3::ZERO);
@@ -104,7 +105,7 @@ proptest! {
             *p = Vec3::new(10f32.powf(r), 10f32.powf(g), 10f32.powf(b));
         }
         v.clipped = clipped.clone();
-        let d = deblur(&v, whole(&v), &omega, boxes);
+        let d = deblur(&v, whole(&v), &omega, boxes, noise);
         let light = |px: &[Vec3]| px.iter().zip(&omega).map(|(p, &o)| p.as_dvec3() * f64::from(o)).sum::<DVec3>();
         let (before, after) = (light(&v.pixels), light(&d.pixels));
         for c in 0..3 {
@@ -120,6 +121,38 @@ proptest! {
             }
         }
     }
+}
+
+/// Variance of the pixels of `px` about their mean.
+fn variance(px: &[Vec3]) -> f64 {
+    let n = px.len() as f64;
+    let mean = px.iter().map(|p| f64::from(p.x)).sum::<f64>() / n;
+    px.iter().map(|p| (f64::from(p.x) - mean).powi(2)).sum::<f64>() / n
+}
+
+#[test]
+fn a_known_noise_profile_keeps_noise_from_being_sharpened() {
+    // A flat grey of 10 with noise of variance a v + b: without the
+    // profile the deblur amplifies it (about (1 + n/6)² in variance);
+    // with it, differences the noise can make are left alone.
+    let (a, b) = (0.01f32, 0.0001f32);
+    let mut rng = gleam_core::rng::Rng::new(7);
+    let sigma = (a * 10.0 + b).sqrt();
+    let mut v = image(64, 64, |_, _| 10.0);
+    for p in &mut v.pixels {
+        *p = Vec3::splat((10.0 + f64::from(sigma) * rng.normal()) as f32);
+    }
+    let omega = vec![1.0f32; 64 * 64];
+    let inner = |px: &[Vec3]| -> Vec<Vec3> { (1..63).flat_map(|y| (1..63).map(move |x| (x, y))).map(|(x, y)| px[y * 64 + x]).collect() };
+    let before = variance(&inner(&v.pixels));
+    let blind = variance(&inner(&deblur(&v, whole(&v), &omega, 2.0, None).pixels));
+    let aware = variance(&inner(&deblur(&v, whole(&v), &omega, 2.0, Some((a, b))).pixels));
+    assert!(blind > 1.5 * before, "without the profile the noise should grow: {blind} vs {before}");
+    assert!(aware < 1.1 * before, "with the profile the noise should stay: {aware} vs {before}");
+    // An edge far above the noise is still steepened.
+    let edge = image(10, 5, |x, _| if x < 4.5 { 1.0 } else { 100.0 });
+    let d = deblur(&edge, whole(&edge), &[1.0; 50], 2.0, Some((a, b)));
+    assert!(d.get(4, 2).x < 1.0 && d.get(5, 2).x > 100.0, "{:?} {:?}", d.get(4, 2), d.get(5, 2));
 }
 
 fn opts(deblur: f32, order: SampleOrder, budget: usize) -> SamplingOptions {
@@ -163,4 +196,32 @@ fn clipped_pixels_keep_their_recovered_values() {
         assert!(y.clipped);
         assert_eq!(x.radiance, y.radiance, "a clipped sample's value changed");
     }
+}
+
+#[test]
+fn a_noisy_capture_says_its_noise_and_sampling_heeds_it() {
+    let meta = ViewMeta::looking_at_probe(320, 240, 50.0, DVec3::ZERO, 0.03, 20.0, 30.0, 0.3);
+    let noise = gleam_core::capture::Noise { shot: 0.01, read: 0.005 };
+    let cap = capture(&lamp_map(), &meta, &CaptureOptions { noise: Some(noise), ..CaptureOptions::default() });
+    let n = cap.meta.noise.expect("the capture writes its noise profile");
+    assert_eq!((n.shot, n.read), (f64::from(noise.shot), f64::from(noise.read)));
+    let o = opts(2.0, SampleOrder::Stratified, usize::MAX);
+    let (aware, _) = sample_view(&cap.image, &cap.meta, &o).expect("sample");
+    let (blind, _) = sample_view(&cap.image, &ViewMeta { noise: None, ..cap.meta }, &o).expect("sample");
+    let (raw, _) = sample_view(&cap.image, &cap.meta, &opts(0.0, SampleOrder::Stratified, usize::MAX)).expect("sample");
+    // Sharpening noise moves the room's samples away from what was
+    // recorded; the profile keeps most of them where they were. The median
+    // relative move over the room (the lamp's edge moves in both).
+    let median_move = |s: &[gleam_core::sampling::Sample]| {
+        let mut m: Vec<f32> = s
+            .iter()
+            .zip(&raw)
+            .filter(|(_, r)| r.radiance.x < 1.0)
+            .map(|(a, r)| (a.radiance.x - r.radiance.x).abs() / r.radiance.x.max(1e-6))
+            .collect();
+        m.sort_by(f32::total_cmp);
+        m[m.len() / 2]
+    };
+    let (a, b) = (median_move(&aware), median_move(&blind));
+    assert!(b > 0.02 && a < 0.2 * b, "median relative move of the room: aware {a}, blind {b}");
 }

@@ -138,6 +138,13 @@ fn bad_view_metadata_names_the_field() {
         (GOOD.replace(r#""cx": 320,"#, r#""cx": 320, "bogus": 1,"#), "bogus"),
         (GOOD.replace(r#""cy": 240,"#, ""), "cy"),
         ("not json".to_string(), "JSON"),
+        (
+            GOOD.replace(r#""exposure": 2"#, r#""exposure": 2, "noise": {"shot": -0.1, "read": 0}"#),
+            "`noise.shot` must be between 0 and 1e6, got -0.1",
+        ),
+        (GOOD.replace(r#""exposure": 2"#, r#""exposure": 2, "noise": {"shot": 0, "read": 2e6}"#), "`noise.read` must be between 0 and 1e6"),
+        (GOOD.replace(r#""exposure": 2"#, r#""exposure": 2, "noise": {"shot": 0.1}"#), "read"),
+        (GOOD.replace(r#""exposure": 2"#, r#""exposure": 2, "noise": {"shot": 0.1, "read": 0, "iso": 100}"#), "iso"),
     ];
     for (text, field) in cases {
         let e = ViewMeta::from_json(&text).expect_err(field);
@@ -152,4 +159,12 @@ fn bad_view_metadata_names_the_field() {
         ViewMeta::from_json(&GOOD.replace("[1,0,0, 0,1,0, 0,0,1]", "[1,0,0, 0,1,0, 0,0,-1]")),
         Err(ViewError::NotARotation { .. })
     ));
+    // A noise profile is read, and written back.
+    let v =
+        ViewMeta::from_json(&GOOD.replace(r#""exposure": 2"#, r#""exposure": 2, "noise": {"shot": 0.01, "read": 0.002}"#)).expect("noise");
+    let n = v.noise.expect("profile");
+    assert_eq!((n.shot, n.read), (0.01, 0.002));
+    let back = ViewMeta::from_json(&serde_json::to_string(&v.to_json()).expect("json")).expect("round trip");
+    assert_eq!(back.noise, v.noise);
+    assert_eq!(ViewMeta::from_json(GOOD).expect("good").noise, None);
 }

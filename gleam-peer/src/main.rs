@@ -261,7 +261,7 @@ enum Command {
         /// Write an 8-bit sRGB PNG of radiance x EXPOSURE (clipped at 1) instead of an HDR EXR.
         #[arg(long)]
         ldr_exposure: Option<f64>,
-        /// Sensor noise: shot gain and read sigma, e.g. 0.001,0.002.
+        /// Sensor noise: shot gain and read sigma, e.g. 0.001,0.002 (written into the view's JSON as its `noise` profile).
         #[arg(long, value_delimiter = ',', num_args = 2)]
         noise: Option<Vec<f32>>,
         /// Pose error: rotation degrees and translation metres, e.g. 0.5,0.002.

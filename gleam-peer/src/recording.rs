@@ -225,6 +225,7 @@ pub fn load(dir: &Path) -> Result<Recording, RecordingError> {
             probe: m.probe,
             timestamp_ms: Some(f.timestamp_ms),
             exposure: m.exposure,
+            noise: None,
         };
         let meta = ViewMeta::try_from_json(&raw).map_err(|e| field(&path, format!("frames[{i}]"), e.to_string()))?;
         let img_path = dir.join(rel);
