@@ -15,7 +15,8 @@
 //! }
 //! ```
 //!
-//! `exposure`, `target` and `lighting` are optional (`lighting` records the
+//! `exposure`, `noise` (the camera's noise profile, `{"shot", "read"}`, as
+//! in a view), `target` and `lighting` are optional (`lighting` records the
 //! synthetic lamp's switches, so a harness can measure adaptation). Image
 //! paths are relative to the directory, with no `..` component. Timestamps
 //! do not decrease.
@@ -24,7 +25,7 @@ use crate::files::{self, FileError};
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::glam::{DVec3, Vec3};
 use gleam_core::sphere::EquirectMap;
-use gleam_core::view::{PoseJson, ProbeJson, RgbImage, ViewMeta, ViewMetaJson};
+use gleam_core::view::{NoiseProfile, PoseJson, ProbeJson, RgbImage, ViewMeta, ViewMetaJson};
 use serde::{Deserialize, Serialize};
 use std::path::{Component, Path, PathBuf};
 
@@ -88,6 +89,9 @@ pub struct ManifestJson {
     /// Exposure of 8-bit frames.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exposure: Option<f64>,
+    /// The camera's noise, as a view gives it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseProfile>,
     /// The probe's id.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target: Option<String>,
@@ -225,7 +229,7 @@ pub fn load(dir: &Path) -> Result<Recording, RecordingError> {
             probe: m.probe,
             timestamp_ms: Some(f.timestamp_ms),
             exposure: m.exposure,
-            noise: None,
+            noise: m.noise,
         };
         let meta = ViewMeta::try_from_json(&raw).map_err(|e| field(&path, format!("frames[{i}]"), e.to_string()))?;
         let img_path = dir.join(rel);
@@ -345,6 +349,7 @@ pub fn record_synthetic(env: &EquirectMap, spec: &SyntheticSpec, out: &Path) -> 
         cy: j.cy,
         probe: j.probe,
         exposure: spec.ldr_exposure,
+        noise: None,
         target: spec.target.clone(),
         frames,
         lighting: spec.lighting.clone(),

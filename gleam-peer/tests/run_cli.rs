@@ -55,6 +55,13 @@ fn record_makes_a_valid_recording_with_lighting_changes() {
     // The lamp (90:30, radiance 50) lights the first frame's ball and not the last.
     let peak = |i: usize| rec.frames[i].image.pixels.iter().map(|p| p.max_element()).fold(0f32, f32::max);
     assert!(peak(0) > 40.0 && peak(7) < 40.0, "lamp on then off: peaks {} {}", peak(0), peak(7));
+    assert!(rec.frames.iter().all(|f| f.meta.noise.is_none()));
+    // A manifest's noise profile reaches every frame.
+    let mut m = manifest(&dir);
+    m["noise"] = serde_json::json!({"shot": 0.01, "read": 0.002});
+    write_manifest(&dir, &m);
+    let rec = gleam_peer::recording::load(&dir).expect("loads with noise");
+    assert!(rec.frames.iter().all(|f| f.meta.noise.map(|n| (n.shot, n.read)) == Some((0.01, 0.002))));
 }
 
 #[test]
@@ -72,6 +79,7 @@ fn bad_recordings_are_refused_naming_file_and_field() {
         ("intrinsics", Box::new(|m| m["fx"] = (-3.0).into()), "fx"),
         ("unknown", Box::new(|m| m["colour"] = 1.into()), "unknown field"),
         ("empty", Box::new(|m| m["frames"] = serde_json::json!([])), "frames"),
+        ("noise", Box::new(|m| m["noise"] = serde_json::json!({"shot": -1.0, "read": 0.0})), "`noise.shot` must be between 0 and 1e6"),
     ];
     for (name, edit, want) in cases {
         let dir = t.path().join(name);
