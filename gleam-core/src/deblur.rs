@@ -60,7 +60,7 @@
 //! frames a camera's image processor has already sharpened hold less of
 //! the blur (not measured here: the synthetic views are not sharpened).
 
-use crate::declip::Region;
+use crate::declip::{BoxValues, Region};
 use crate::view::RgbImage;
 use glam::Vec3;
 
@@ -94,23 +94,7 @@ pub struct DeblurStats {
 }
 
 /// A box of an image with its pixels deblurred.
-#[derive(Debug, Clone)]
-pub struct Deblurred {
-    /// The box the values cover.
-    pub region: Region,
-    /// Its pixels, row-major (`(y - y0) * width + (x - x0)`).
-    pub pixels: Vec<Vec3>,
-    /// What was done.
-    pub stats: DeblurStats,
-}
-
-impl Deblurred {
-    /// The value of image pixel `(x, y)`, which must lie in the region.
-    #[must_use]
-    pub fn get(&self, x: usize, y: usize) -> Vec3 {
-        self.pixels[(y - self.region.y0) * self.region.width() + (x - self.region.x0)]
-    }
-}
+pub type Deblurred = BoxValues<DeblurStats>;
 
 /// Undoes `boxes` pixel boxes of blur (the module's formula) in `region` of
 /// `image`. `solid_angle[(y - y0) * width + (x - x0)]` is each pixel's

@@ -161,24 +161,28 @@ pub struct RecoveryStats {
     pub raised: usize,
 }
 
-/// [`recover`]'s result: the region's pixels, the clipped ones raised.
+/// New values for a box of an image, and what making them did (`S`): what
+/// [`recover`] and [`crate::deblur::deblur`] return.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Recovered {
+pub struct BoxValues<S> {
     /// The box the values cover.
     pub region: Region,
     /// Its pixels, row-major (`(y - y0) * width + (x - x0)`).
     pub pixels: Vec<Vec3>,
     /// What was done.
-    pub stats: RecoveryStats,
+    pub stats: S,
 }
 
-impl Recovered {
+impl<S> BoxValues<S> {
     /// The value of image pixel `(x, y)`, which must lie in the region.
     #[must_use]
     pub fn get(&self, x: usize, y: usize) -> Vec3 {
         self.pixels[(y - self.region.y0) * self.region.width() + (x - self.region.x0)]
     }
 }
+
+/// [`recover`]'s result: the region's pixels, the clipped ones raised.
+pub type Recovered = BoxValues<RecoveryStats>;
 
 /// Recovers the clipped pixels of `image` inside `region` from their halo
 /// (the module's formulas), looking only at the pixels for which `inside`
