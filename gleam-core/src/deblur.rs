@@ -136,7 +136,7 @@ pub fn deblur(image: &RgbImage, region: Region, solid_angle: &[f32], boxes: f32,
                 // keeping its share.
                 let dv = match noise {
                     Some((a, b)) => {
-                        let allow = (vk * a + vq * a + Vec3::splat(2.0 * b)).max(Vec3::ZERO).powf(0.5) * NOISE_ALLOWANCE;
+                        let allow = (vk * a + vq * a + Vec3::splat(2.0 * b)).max(Vec3::ZERO).sqrt() * NOISE_ALLOWANCE;
                         (vk - vq).signum() * ((vk - vq).abs() - allow).max(Vec3::ZERO)
                     }
                     None => vk - vq,

@@ -398,10 +398,16 @@ struct Pixels<'a> {
 impl Pixels<'_> {
     /// The value of pixel `index` (a ball pixel: inside the probe's box).
     fn get(&self, index: usize) -> Vec3 {
-        let (x, y) = (index % self.image.width, index / self.image.width);
+        let at = || (index % self.image.width, index / self.image.width);
         match (self.recovered, self.deblurred) {
-            (Some(r), _) if self.image.is_clipped(index) => r.get(x, y),
-            (_, Some(d)) => d.get(x, y),
+            (Some(r), _) if self.image.is_clipped(index) => {
+                let (x, y) = at();
+                r.get(x, y)
+            }
+            (_, Some(d)) => {
+                let (x, y) = at();
+                d.get(x, y)
+            }
             _ => self.image.pixels[index],
         }
     }

@@ -140,11 +140,16 @@ fn pooled_samples_keep_every_ball_pixels_light() {
     assert!(pooled.iter().all(|p| p.reliability >= rlo * 0.9999 && p.reliability <= rhi * 1.0001));
 }
 
+/// A view of a ball in a constant environment: its metadata, the colour
+/// and the image.
+fn constant_view() -> (ViewMeta, Vec3, RgbImage) {
+    let c = Vec3::new(0.25, 1.5, 3.0);
+    (view(-40.0, 30.0, 0.35), c, RgbImage::filled(320, 240, c))
+}
+
 #[test]
 fn pooled_samples_of_a_constant_image_are_that_constant() {
-    let meta = view(-40.0, 30.0, 0.35);
-    let c = Vec3::new(0.25, 1.5, 3.0);
-    let img = RgbImage::filled(320, 240, c);
+    let (meta, c, img) = constant_view();
     let (s, _) = sample_view(&img, &meta, &opts(100, SampleOrder::Pooled)).expect("sample");
     assert_eq!(s.len(), 100);
     for x in &s {
@@ -380,9 +385,7 @@ fn merged_samples_are_deterministic_and_whole_above_the_footprint() {
 
 #[test]
 fn merged_samples_of_a_constant_image_are_that_constant_and_few() {
-    let meta = view(-40.0, 30.0, 0.35);
-    let c = Vec3::new(0.25, 1.5, 3.0);
-    let img = RgbImage::filled(320, 240, c);
+    let (meta, c, img) = constant_view();
     let (s, st) = sample_view(&img, &meta, &opts(100, SampleOrder::Merged)).expect("sample");
     assert!(!s.is_empty() && s.len() <= 100, "{} samples", s.len());
     assert_eq!(st.emitted, s.len());

@@ -329,9 +329,10 @@ pub fn format_report(r: &UnwrapReport) -> String {
         if db.exchanges > 0 {
             let _ = writeln!(
                 s,
-                "view {k}: deblurred by {} exchanges between neighbouring ball pixels ({} held at the bound: a pixel keeps a quarter of its value)",
+                "view {k}: deblurred by {} exchanges between neighbouring ball pixels ({} held at the bound: a pixel keeps at least {} of its value)",
                 db.exchanges,
-                db.limited
+                db.limited,
+                gleam_core::deblur::KEEP
             );
         }
         if v.sampling.unpooled > 0 {

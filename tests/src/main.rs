@@ -260,7 +260,7 @@ enum Command {
         #[arg(long)]
         clip: Option<ClipMode>,
         /// Pixel boxes of blur undone in each view before sampling (0 to 4; default 2; 0: none).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         deblur: Option<f32>,
         /// Sample order under the budget: centre-first, stratified, pooled or merged (default: unwrap's, merged).
         #[arg(long, value_parser = parse_order)]
