@@ -33,6 +33,15 @@
 //! (the log error there would be larger than the blur's). Limited
 //! exchanges are counted. Channels are done each on its own.
 //!
+//! **Below the clip level.** In an 8-bit view (one with clipped pixels, at
+//! the clip level `L`: the largest channel of its clipped pixels) a pixel
+//! that read below `L` is not lifted to it: each exchange gives a receiver
+//! at most a quarter of its room below [`CEILING`] `L`, per channel, so over
+//! its four exchanges it stays below. A reading at the clip level would be
+//! one the camera could not have made, and the composers' bound rule
+//! ([`crate::compose::bound`]) relies on every unclipped sample of a view
+//! reading below that view's clipped ones. Capped exchanges are counted.
+//!
 //! **Noise left alone.** When the view gives its camera's noise
 //! ([`crate::view::NoiseProfile`]: a pixel of radiance `v` has variance
 //! `σ² = a v + b`), the difference of two pixels holding the same light has
@@ -77,6 +86,11 @@ pub const MAX_BOXES: f32 = 4.0;
 /// neighbours.
 pub const KEEP: f32 = 0.25;
 
+/// The most an unclipped pixel of an 8-bit view may reach, as a part of
+/// the view's clip level: below the value of code 255 and above that of
+/// 254 (0.991 of it in sRGB).
+pub const CEILING: f32 = 0.999;
+
 /// Standard deviations of a pair's difference that the deblur leaves to
 /// noise when the view gives its noise profile (measured, docs/results.md:
 /// of 1, 2 and 3, 2 was the lowest log error or within 0.001 of it in every
@@ -91,6 +105,9 @@ pub struct DeblurStats {
     /// Of those, the ones limited so that the giver keeps [`KEEP`] of its
     /// value (in some channel).
     pub limited: usize,
+    /// Of those, the ones limited so that the receiver stays below
+    /// [`CEILING`] of an 8-bit view's clip level (in some channel).
+    pub capped: usize,
 }
 
 /// A box of an image with its pixels deblurred.
@@ -117,6 +134,17 @@ pub fn deblur(image: &RgbImage, region: Region, solid_angle: &[f32], boxes: f32,
     let c = boxes / 24.0;
     let most = (1.0 - KEEP) / 4.0;
     let part: Vec<bool> = (0..w * h).map(|k| solid_angle[k] > 0.0 && !image.is_clipped(at(k % w, k / w))).collect();
+    // The clip level of an 8-bit view (0: none clipped in the box), and the
+    // most a pixel may gain in one exchange: a quarter of its room below
+    // the ceiling, in light.
+    let level = (0..w * h).filter(|&k| image.is_clipped(at(k % w, k / w))).map(|k| pixels[k].max_element()).fold(0.0f32, f32::max);
+    let room = |v: Vec3, o: f32| {
+        if level > 0.0 {
+            (Vec3::splat(level * CEILING) - v).max(Vec3::ZERO) * (0.25 * o)
+        } else {
+            Vec3::INFINITY
+        }
+    };
     let mut change = vec![Vec3::ZERO; w * h];
     for y in 0..h {
         for x in 0..w {
@@ -144,9 +172,11 @@ pub fn deblur(image: &RgbImage, region: Region, solid_angle: &[f32], boxes: f32,
                 let f = dv * (c * ok.min(oq));
                 let limit_k = vk * (most * ok);
                 let limit_q = vq * (most * oq);
-                let limited = f.min(limit_q).max(-limit_k);
+                let kept = f.min(limit_q).max(-limit_k);
+                let limited = kept.min(room(vk, ok)).max(-room(vq, oq));
                 stats.exchanges += 1;
-                stats.limited += usize::from(limited != f);
+                stats.limited += usize::from(kept != f);
+                stats.capped += usize::from(limited != kept);
                 change[k] += limited / ok;
                 change[q] -= limited / oq;
             }

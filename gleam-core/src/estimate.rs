@@ -26,6 +26,10 @@ pub struct Quality {
     pub samples_used: usize,
     /// Samples composed per source.
     pub per_source: BTreeMap<SourceId, usize>,
+    /// Of them, clipped samples left out because an unclipped sample within
+    /// the radius read at or above them ([`crate::compose::bound`]; 0 unless
+    /// views of different exposure meet).
+    pub clipped_left_out: usize,
     /// Time of each stage.
     pub times: StageTimes,
     /// Conditioning of the SH over what the samples reached: the ratio of
@@ -157,6 +161,7 @@ impl Estimator {
             freshness_ms: now_ms.saturating_sub(oldest).max(0),
             samples_used,
             per_source,
+            clipped_left_out: composition.clipped_left_out,
             times,
             sh_condition,
             sh_min_eigenvalue,

@@ -4,7 +4,7 @@
 mod common;
 
 use gleam_core::capture::{capture, CaptureOptions};
-use gleam_core::deblur::{deblur, KEEP};
+use gleam_core::deblur::{deblur, CEILING, KEEP};
 use gleam_core::declip::Region;
 use gleam_core::glam::{DVec3, Vec3};
 use gleam_core::reliability::Reliability;
@@ -75,6 +75,38 @@ fn an_edge_is_steepened_within_the_keep_bound_and_far_pixels_stay() {
         assert_eq!(d.get(x, 2), v.pixels[2 * 10 + x], "pixel {x} is not next to the edge");
     }
     assert!(d.stats.limited > 0, "the dark side should have hit its bound");
+}
+
+#[test]
+fn an_8_bit_views_unclipped_pixels_stay_below_its_clip_level() {
+    // Clip level 1: a clipped lamp at x >= 6, a bright halo pixel column
+    // at x = 5 (0.97) beside a dimmer room (0.5). The halo pixel has a big
+    // positive Laplacian from its dim side: deblurred freely it would pass
+    // the clip level (checked on the same image without the clipped flags).
+    let mut v = image(10, 5, |x, _| {
+        if x > 5.5 {
+            1.0
+        } else if x > 4.5 {
+            0.97
+        } else {
+            0.5
+        }
+    });
+    let free = deblur(&v, whole(&v), &[1.0; 50], 2.0, None);
+    v.clipped = (0..50).map(|k| k % 10 >= 6).collect();
+    let d = deblur(&v, whole(&v), &[1.0; 50], 2.0, None);
+    let light = |img: &[Vec3]| img.iter().map(|p| f64::from(p.x)).sum::<f64>();
+    for y in 0..5 {
+        assert!(free.get(5, y).x > 1.0, "without clipped pixels the halo passes 1: {}", free.get(5, y).x);
+        let h = d.get(5, y).x;
+        assert!(h < CEILING && h > 0.97, "row {y}: the halo pixel is {h}, the ceiling {CEILING}");
+        for x in 6..10 {
+            assert_eq!(d.get(x, y), Vec3::ONE, "a clipped pixel changed");
+        }
+    }
+    assert!(d.stats.capped > 0 && free.stats.capped == 0, "{:?} {:?}", d.stats, free.stats);
+    // Light kept all the same.
+    assert_close!(light(&d.pixels), light(&v.pixels), 1e-4);
 }
 
 #[test]

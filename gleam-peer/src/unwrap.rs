@@ -329,10 +329,11 @@ pub fn format_report(r: &UnwrapReport) -> String {
         if db.exchanges > 0 {
             let _ = writeln!(
                 s,
-                "view {k}: deblurred by {} exchanges between neighbouring ball pixels ({} held at the bound: a pixel keeps at least {} of its value)",
+                "view {k}: deblurred by {} exchanges between neighbouring ball pixels ({} held at the bound: a pixel keeps at least {} of its value; {} held below the clip level)",
                 db.exchanges,
                 db.limited,
-                gleam_core::deblur::KEEP
+                gleam_core::deblur::KEEP,
+                db.capped
             );
         }
         if v.sampling.unpooled > 0 {
@@ -355,6 +356,13 @@ pub fn format_report(r: &UnwrapReport) -> String {
         q.samples_used,
         per.join(" ")
     );
+    if q.clipped_left_out > 0 {
+        let _ = writeln!(
+            s,
+            "bound rule: {} clipped samples left out, an unclipped sample within the radius reading at or above them",
+            q.clipped_left_out
+        );
+    }
     let t = &q.times;
     let io = &r.io_times;
     let _ = writeln!(

@@ -64,7 +64,12 @@ fn render_then_unwrap_multi_view_with_json_report() {
     let report = last_json(&o);
     assert_eq!(report["views"].as_array().map(Vec::len), Some(3));
     assert_eq!(report["quality"]["per_source"].as_object().map(|m| m.len()), Some(3));
-    assert!(report["quality"]["coverage"].as_f64().is_some_and(|c| c > 0.5 && c <= 1.0));
+    // The 8-bit view clips two thirds of its ball; those of its clipped
+    // samples that the HDR views read above are left out (the bound rule),
+    // and what they alone reached with them: said in the report.
+    assert!(report["quality"]["coverage"].as_f64().is_some_and(|c| c > 0.4 && c <= 1.0), "{}", report["quality"]);
+    assert!(report["quality"]["clipped_left_out"].as_u64().is_some_and(|n| n > 0), "{}", report["quality"]);
+    assert!(stdout.contains("clipped samples left out"), "{stdout}");
     assert!(report["quality"]["times"]["splat_ms"].as_f64().is_some());
     // The map reads back as a 128 x 64 float EXR, finite and non-negative.
     let l = files::read_float_image(&out).expect("output reads back");

@@ -19,15 +19,29 @@ pub enum CaptureKind {
     /// 8-bit sRGB, auto-exposed so the mean luminance maps to 0.18; bright
     /// sources clip.
     Ldr,
+    /// Views of different exposure: every other view (the first, the
+    /// third, ...) HDR, the others 8-bit as [`CaptureKind::Ldr`], as when
+    /// phones of both kinds share a room.
+    Mixed,
 }
 
 impl CaptureKind {
+    /// Every kind.
+    pub const ALL: [CaptureKind; 3] = [CaptureKind::Hdr, CaptureKind::Ldr, CaptureKind::Mixed];
+
+    /// The kind of that name ([`CaptureKind::name`], any case).
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<CaptureKind> {
+        CaptureKind::ALL.into_iter().find(|k| k.name().eq_ignore_ascii_case(name))
+    }
+
     /// Its name in tables.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
             CaptureKind::Hdr => "HDR",
             CaptureKind::Ldr => "8-bit",
+            CaptureKind::Mixed => "mixed",
         }
     }
 }
@@ -78,6 +92,7 @@ pub fn render_views(env: &EquirectMap, n: usize, kind: CaptureKind, pose_error: 
                 ldr_exposure: match kind {
                     CaptureKind::Hdr => None,
                     CaptureKind::Ldr => Some(auto_exposure(env)),
+                    CaptureKind::Mixed => (k % 2 == 1).then(|| auto_exposure(env)),
                 },
                 noise: None,
                 pose_error,

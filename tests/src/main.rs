@@ -137,6 +137,14 @@ enum FillArg {
 }
 
 /// A sample order by its name (`--order`).
+/// A capture kind for `--captures`: HDR, 8-bit or mixed.
+fn parse_capture(s: &str) -> std::result::Result<CaptureKind, String> {
+    CaptureKind::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = CaptureKind::ALL.iter().map(|k| k.name()).collect();
+        format!("no capture kind `{s}`; the kinds are {}", names.join(", "))
+    })
+}
+
 fn parse_order(s: &str) -> std::result::Result<SampleOrder, String> {
     SampleOrder::from_name(s).ok_or_else(|| {
         let names: Vec<&str> = SampleOrder::ALL.iter().map(|o| o.name()).collect();
@@ -278,6 +286,10 @@ enum Command {
         /// estimate and plain unwrap are compared at.
         #[arg(long, default_value_t = COMPARISON_WIDTH, value_parser = parse_cmp_width)]
         cmp_width: usize,
+        /// Capture kinds: HDR, 8-bit, and mixed (every other view HDR, the others 8-bit: views of different
+        /// exposure).
+        #[arg(long, value_delimiter = ',', default_value = "HDR,8-bit", value_parser = parse_capture)]
+        captures: Vec<CaptureKind>,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -349,7 +361,7 @@ fn summary(rows: &[Row], views: &[usize]) -> String {
         "| views | capture | method | mean log RMSE | mean SH irr. max rel | mean RMSE / mean | maps |\n|---|---|---|---|---|---|---|\n",
     );
     for &n in views {
-        for kind in [CaptureKind::Hdr, CaptureKind::Ldr] {
+        for kind in CaptureKind::ALL {
             for method in ["plain", "plain-offset", "plain-footprint", "reference", "fast"] {
                 let sel: Vec<&Row> = rows.iter().filter(|r| r.views == n && r.capture == kind && r.method == method).collect();
                 if sel.is_empty() {
@@ -645,6 +657,7 @@ fn try_main() -> Result<()> {
             plain_offset,
             plain_footprint,
             cmp_width,
+            captures,
             json,
         } => {
             let mut p = Policy::preset(&policy)?;
@@ -683,7 +696,7 @@ fn try_main() -> Result<()> {
             for name in &maps {
                 let (truth, map) = load_at(&maps_dir, name, cmp_width)?;
                 for &n in &views {
-                    for kind in [CaptureKind::Hdr, CaptureKind::Ldr] {
+                    for &kind in &captures {
                         let v = render_views(&map, n, kind, None, 1);
                         let variants = PlainVariants { offset: plain_offset, footprint: plain_footprint };
                         let r = evaluate(name, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast], variants)?;

@@ -614,6 +614,22 @@ impl Composer for FastComposer {
         clock: &mut dyn Clock,
         out: &mut Composition,
     ) -> Result<(), ComposeError> {
+        let (kept, left_out) = super::bound::apply(samples, params.face_res, params.radius);
+        self.compose_kept(&kept, params, clock, out)?;
+        out.clipped_left_out = left_out;
+        Ok(())
+    }
+}
+
+impl FastComposer {
+    /// [`Composer::compose_into`] of the samples the bound rule kept.
+    fn compose_kept(
+        &mut self,
+        samples: &[Sample],
+        params: &ComposeParams,
+        clock: &mut dyn Clock,
+        out: &mut Composition,
+    ) -> Result<(), ComposeError> {
         if params.blend == Blend::Log {
             let mut blend = std::mem::take(&mut self.log_blend);
             let r = blend.compose(self, samples, params, clock, out);
@@ -1984,6 +2000,19 @@ impl IncrementalComposer {
         }
         self.since_rebuild += 1;
         let splat_ms = lap.lap_ms();
+        // The bound rule across the held batches ([`super::bound`]): a batch
+        // may leave out another's clipped samples, which the sums cannot
+        // express, so where it leaves any out the kept samples are composed
+        // from scratch (views of one exposure never come here).
+        let skip = super::bound::left_out(|| self.held.values().flatten(), res, params.radius);
+        if !skip.is_empty() {
+            let kept = super::bound::without(self.held.values().flatten(), &skip);
+            self.inner.compose_kept(&kept, params, clock, out)?;
+            out.times.splat_ms += splat_ms;
+            out.clipped_left_out = skip.len();
+            return Ok(());
+        }
+        out.clipped_left_out = 0;
 
         // Resolve every texel: exact hits win, else the IDW mean.
         let inner = &mut self.inner;

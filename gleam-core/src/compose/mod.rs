@@ -26,8 +26,13 @@
 //!
 //! Either averages radiance ([`Blend::Linear`], the paper's) or log radiance
 //! with the energy restored per block ([`Blend::Log`], [`blend`]).
+//!
+//! Both first leave out the clipped samples that an unclipped sample within
+//! the radius reads at or above ([`bound`]; none for views of one exposure),
+//! and count them ([`Composition::clipped_left_out`]).
 
 pub mod blend;
+pub mod bound;
 pub mod fast;
 mod nearest;
 pub mod reference;
@@ -191,6 +196,9 @@ pub struct Composition {
     pub coverage: f32,
     /// Stage times (splat, resolve, fill).
     pub times: StageTimes,
+    /// Clipped samples left out because an unclipped sample within the
+    /// radius read at or above them ([`bound`]: views of different exposure).
+    pub clipped_left_out: usize,
 }
 
 /// Why composition failed.
@@ -221,7 +229,13 @@ impl Composition {
     /// An empty composition, to be filled by [`Composer::compose_into`].
     #[must_use]
     pub fn empty() -> Composition {
-        Composition { cubemap: Cubemap { res: 0, texels: Vec::new() }, reached: Vec::new(), coverage: 0.0, times: StageTimes::default() }
+        Composition {
+            cubemap: Cubemap { res: 0, texels: Vec::new() },
+            reached: Vec::new(),
+            coverage: 0.0,
+            times: StageTimes::default(),
+            clipped_left_out: 0,
+        }
     }
 }
 
