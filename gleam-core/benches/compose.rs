@@ -7,7 +7,8 @@
 //! Pass a filter to run a subset, e.g. `-- compose/fast/SV`. The group
 //! `sampling` times sampling an 8-bit view with and without the halo
 //! recovery of its clipped pixels, and an HDR view in the stratified and
-//! the merged order.
+//! the merged order. The group `bound` times the bound rule on views of
+//! different exposure and of one.
 
 use criterion::measurement::WallTime;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
@@ -267,6 +268,40 @@ fn bench(c: &mut Criterion) {
                 let id = format!("HDR 640x480/{}/deblur {deblur}/{} ball px, {} samples", order.name(), st.footprint, s.len());
                 g.bench_function(id, |b| b.iter(|| black_box(sample_view(black_box(&hdr.image), &meta, &opts).expect("sizes match"))));
             }
+        }
+        g.finish();
+    }
+
+    // The bound rule (`compose::bound`) at the SV budget and resolution: an
+    // HDR view beside an 8-bit one whose sun and sky clip (the rule leaves
+    // some clipped samples out), and two 8-bit views of one exposure (it
+    // leaves none out), each composed by the fast composer as they are and
+    // with the clipped flags cleared (the baseline: the rule then costs one
+    // pass), and the rule alone.
+    {
+        let policy = Policy::preset("SV").expect("preset");
+        let params = policy.compose_params();
+        let view = |v: u32, ldr: Option<f64>| {
+            let meta = ViewMeta::looking_at_probe(1280, 720, 60.0, DVec3::ZERO, 0.03, 30.0 + 180.0 * f64::from(v), 20.0, 0.35);
+            let cap = capture(&env, &meta, &CaptureOptions { supersample: 2, ldr_exposure: ldr, ..CaptureOptions::default() });
+            sample_view(&cap.image, &cap.meta, &policy.sampling(v)).expect("sizes match").0
+        };
+        let mut g = c.benchmark_group("bound");
+        g.sample_size(20);
+        for (name, set) in
+            [("HDR + 8-bit", [view(0, None), view(1, Some(1.5))]), ("8-bit + 8-bit", [view(0, Some(1.5)), view(1, Some(1.5))])]
+        {
+            let samples: Vec<Sample> = set.concat();
+            let cleared: Vec<Sample> = samples.iter().map(|s| Sample { clipped: false, ..*s }).collect();
+            let (_, left) = gleam_core::compose::bound::apply(&samples, params.face_res, params.radius);
+            let clipped = samples.iter().filter(|s| s.clipped).count();
+            let mut fast = FastComposer::default();
+            let tag = format!("{name}/{} samples, {clipped} clipped, {left} left out", samples.len());
+            time_compose(&mut g, format!("fast, flags cleared (baseline)/{tag}"), &mut fast, &cleared, &params);
+            time_compose(&mut g, format!("fast, with the rule/{tag}"), &mut fast, &samples, &params);
+            g.bench_function(format!("the rule alone/{tag}"), |b| {
+                b.iter(|| black_box(gleam_core::compose::bound::left_out(black_box(&samples).iter(), params.face_res, params.radius)))
+            });
         }
         g.finish();
     }

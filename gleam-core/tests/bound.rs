@@ -34,7 +34,7 @@ fn at(face: Face, px: f32, py: f32) -> Vec3 {
 
 /// What the rule leaves out of `s` at `RES` and `P`'s radius.
 fn out_of(s: &[Sample]) -> Vec<usize> {
-    left_out(|| s.iter(), RES, P.radius)
+    left_out(s.iter(), RES, P.radius)
 }
 
 #[test]
@@ -81,28 +81,23 @@ fn unclipped_samples_and_invalid_ones_are_never_left_out() {
     let d = at(Face::PosY, 4.0, 4.0);
     let bad = Sample { reliability: f32::NAN, ..clipped(d, 0.5) };
     let s = [sample(d, Vec3::splat(5.0)), sample(d, Vec3::splat(0.1)), bad];
-    assert!(left_out(|| s.iter(), RES, P.radius).is_empty());
+    assert!(left_out(s.iter(), RES, P.radius).is_empty());
     let (kept, n) = apply(&s, RES, P.radius);
     assert!(matches!(kept, std::borrow::Cow::Borrowed(_)) && n == 0);
 }
 
 /// Brute force: is `c` within the radius of an unclipped sample reading at
-/// or above it and below its own source's dimmest clipped sample (the
-/// rule's own definition, over all pairs).
+/// or above it (the rule's own definition, over all pairs).
 fn dominated(c: &Sample, all: &[Sample], res: usize, radius: f32) -> bool {
     let cube = |d: Vec3| d / d.abs().max_element();
     let m = |v: Vec3| v.max_element();
-    let clip_of = |src| all.iter().filter(|x| x.clipped && x.source == src).map(|x| m(x.radiance)).fold(f32::INFINITY, f32::min);
     all.iter().any(|u| {
-        !u.clipped
-            && m(u.radiance) >= m(c.radiance)
-            && m(u.radiance) < clip_of(u.source)
-            && res as f32 * 0.5 * (cube(u.dir) - cube(c.dir)).abs().element_sum() <= radius
+        !u.clipped && m(u.radiance) >= m(c.radiance) && res as f32 * 0.5 * (cube(u.dir) - cube(c.dir)).abs().element_sum() <= radius
     })
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(64))]
+    #![proptest_config(ProptestConfig::with_cases(256))]
     #[test]
     fn the_grid_finds_exactly_what_a_search_over_all_pairs_finds(
         raw in prop::collection::vec(((-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0), 0.0f32..4.0, any::<bool>(), 0u32..3), 1..120),
@@ -114,7 +109,7 @@ proptest! {
             .filter(|((x, y, z), ..)| x * x + y * y + z * z > 1e-3)
             .map(|&((x, y, z), v, c, source)| Sample { clipped: c, source, ..sample(Vec3::new(x, y, z), Vec3::new(v, 0.5 * v, 0.25)) })
             .collect();
-        let got = left_out(|| s.iter(), res, radius);
+        let got = left_out(s.iter(), res, radius);
         let want: Vec<usize> = (0..s.len()).filter(|&k| s[k].clipped && dominated(&s[k], &s, res, radius)).collect();
         // Points exactly at the radius may round either way: compare away from it.
         let near_edge = |k: usize| {
@@ -130,7 +125,7 @@ proptest! {
         let (kept, n) = apply(&s, res, radius);
         prop_assert_eq!(n, got.len());
         prop_assert_eq!(kept.len(), s.len() - n);
-        prop_assert!(left_out(|| kept.iter(), res, radius).is_empty());
+        prop_assert!(left_out(kept.iter(), res, radius).is_empty());
     }
 }
 
@@ -171,12 +166,12 @@ fn views_of_one_exposure_lose_nothing() {
         s.extend(view(200.0, Some(0.5), 1, deblur));
         let brightest = s.iter().filter(|x| !x.clipped).map(|x| x.radiance.max_element()).fold(0.0, f32::max);
         assert!(brightest < level, "deblur {deblur}: an unclipped sample reads {brightest}, the clip level is {level}");
-        assert!(left_out(|| s.iter(), RES, P.radius).is_empty());
+        assert!(left_out(s.iter(), RES, P.radius).is_empty());
     }
     let mut h = view(20.0, None, 0, 2.0);
     h.extend(view(200.0, None, 1, 2.0));
     assert!(h.iter().all(|x| !x.clipped));
-    assert!(left_out(|| h.iter(), RES, P.radius).is_empty());
+    assert!(left_out(h.iter(), RES, P.radius).is_empty());
 }
 
 /// The lamp's light in a composition: radiance times solid angle over the

@@ -11,20 +11,18 @@
 //! reads at or above it:
 //!
 //! ```text
-//! d(c, u) = (R / 2) |c(x_c) - c(x_u)|_1 <= rho,   max_k u_k >= max_k c_k,   max_k u_k < L(u)
+//! d(c, u) = (R / 2) |c(x_c) - c(x_u)|_1 <= rho   and   max_k u_k >= max_k c_k
 //! ```
 //!
 //! with `d` the composers' cube-surface distance in texel units (seam-aware,
-//! [`super`]), `max_k` the largest of the three channels and `L(u)` the
-//! dimmest clipped sample of `u`'s own source (infinite for a source with
-//! none: an HDR view). The unclipped sample then measured what the clipped
-//! one could only bound from below, at the texels both would reach. A
-//! clipped sample with no such neighbour is kept: the unclipped samples round
-//! it read less, so they come from somewhere dimmer (a lamp's halo), and the
-//! bound is the better estimate. The last condition says that `u` is a
-//! reading its camera could make: a value at or above its own view's clip
-//! level was not measured (samples from a peer that does not keep its
-//! unclipped values below its clip level, say) and bounds nothing.
+//! [`super`]) and `max_k` the largest of the three channels. The unclipped
+//! sample then measured what the clipped one could only bound from below, at
+//! the texels both would reach. A clipped sample with no such neighbour is
+//! kept: the unclipped samples round it read less, so they come from
+//! somewhere dimmer (a lamp's halo), and the bound is the better estimate.
+//! Leaving samples out never makes another clipped sample fall to the rule,
+//! so a second application leaves nothing more out (the log blend's second
+//! pass, which composes the same kept samples, relies on it).
 //!
 //! **Neutral for views of one exposure.** In an 8-bit view every clipped
 //! pixel has a channel at the clip level `L` (and a recovered one is raised
@@ -39,16 +37,16 @@
 //!
 //! **Cost.** One pass over the samples when none is clipped. Otherwise the
 //! unclipped samples that read at or above the dimmest clipped one (none,
-//! for one exposure) go into a hash grid of cells `2 rho / R` wide on the
-//! cube surface, and each clipped sample looks at the 27 cells round its
-//! own: linear in the samples.
+//! for one exposure) go into a hash grid of cells `4 rho / R` wide on the
+//! cube surface, and each clipped sample looks at the (at most 8) cells
+//! within half a cell of it: linear in the samples.
 
-use super::place;
-use crate::sampling::{Sample, SourceId};
+use crate::sampling::Sample;
 use crate::store::sample_is_valid;
 use glam::Vec3;
 use std::borrow::Cow;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 /// The largest channel of `v`.
 #[inline]
@@ -56,65 +54,126 @@ fn max_channel(v: Vec3) -> f32 {
     v.x.max(v.y).max(v.z)
 }
 
+/// A hasher for the grid's packed cell keys: one multiply, its high half
+/// folded into the low one, which picks the bucket (the keys are ours, not
+/// an adversary's, so no SipHash).
+#[derive(Default)]
+struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0 ^ (self.0 >> 32)
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0 ^ v ^ (v >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
+
+/// `c(v) = v / max_k |v_k|`: where direction `v` meets the cube (the
+/// composers' metric, [`super`]). `v` must be non-zero.
+#[inline]
+fn cube_point(v: Vec3) -> Vec3 {
+    v / v.abs().max_element()
+}
+
+/// The end of a cell's list of candidates.
+const NONE: u32 = u32::MAX;
+
+/// A cell `(x, y, z)` packed in 21 bits a coordinate (cube coordinates
+/// are within 1, so a coordinate is within `R / (4 rho) <= 512` cells).
+#[inline]
+fn key(x: i32, y: i32, z: i32) -> u64 {
+    let c = |v: i32| u64::from((v + (1 << 20)) as u32 & 0x1F_FFFF);
+    (c(x) << 42) | (c(y) << 21) | c(z)
+}
+
 /// The positions, in iteration order, of the clipped samples of `samples`
 /// that the rule leaves out at face resolution `res` and radius `radius`
 /// (texel units, at least 1): ascending. Invalid samples
-/// ([`sample_is_valid`]) take no part. `samples` is called once a pass (up to
-/// three times) and must give the same samples each time.
+/// ([`sample_is_valid`]) take no part.
 #[must_use]
-pub fn left_out<'a, I>(samples: impl Fn() -> I, res: usize, radius: f32) -> Vec<usize>
-where
-    I: Iterator<Item = &'a Sample>,
-{
-    // Per source, its dimmest clipped sample: a view's clip level or above.
-    let mut clip_of: BTreeMap<SourceId, f32> = BTreeMap::new();
-    for s in samples().filter(|s| s.clipped && sample_is_valid(s)) {
-        let m = clip_of.entry(s.source).or_insert(f32::INFINITY);
-        *m = m.min(max_channel(s.radiance));
+pub fn left_out<'a>(samples: impl Iterator<Item = &'a Sample>, res: usize, radius: f32) -> Vec<usize> {
+    // One pass: the valid clipped samples with their positions, the valid
+    // unclipped ones, each with its largest channel.
+    let mut clipped: Vec<(usize, &Sample, f32)> = Vec::new();
+    let mut readings: Vec<(&Sample, f32)> = Vec::new();
+    for (k, s) in samples.enumerate() {
+        if !sample_is_valid(s) {
+            continue;
+        }
+        let m = max_channel(s.radiance);
+        if s.clipped {
+            clipped.push((k, s, m));
+        } else {
+            readings.push((s, m));
+        }
     }
-    let dimmest = clip_of.values().copied().fold(f32::INFINITY, f32::min);
+    // Only readings at or above the dimmest clipped sample can bound one.
+    let dimmest = clipped.iter().map(|c| c.2).fold(f32::INFINITY, f32::min);
     if dimmest == f32::INFINITY {
         return Vec::new();
     }
-    // Cells of side `2 rho / R` in cube coordinates: two points within the
-    // radius differ by at most one cell in each coordinate.
-    let scale = res as f32 / (2.0 * radius);
-    let cell = |p: Vec3| -> [i32; 3] { (p * scale).floor().as_ivec3().to_array() };
-    let mut grid: HashMap<[i32; 3], Vec<(Vec3, f32)>> = HashMap::new();
-    for s in samples().filter(|s| !s.clipped && sample_is_valid(s)) {
-        let m = max_channel(s.radiance);
-        // A reading at or above its own view's clip level was lifted there
-        // by the deblur, not measured: it bounds nothing.
-        if m < dimmest || clip_of.get(&s.source).is_some_and(|&c| m >= c) {
-            continue;
-        }
-        if let Some(p) = place(s.dir, res) {
-            grid.entry(cell(p.cube)).or_default().push((p.cube, m));
-        }
+    // Cells of side `4 rho / R` in cube coordinates, twice the most two
+    // points within the radius differ by in any coordinate: a point's
+    // neighbours lie in the cells that hold its coordinates +- half a cell,
+    // at most two a coordinate.
+    let scale = res as f32 / (4.0 * radius);
+    let cell = |x: f32| super::floor_exact(x);
+    // Per cell, its first candidate and its brightest reading; per
+    // candidate, the next in its cell.
+    readings.retain(|r| r.1 >= dimmest);
+    let mut cand: Vec<(Vec3, f32, u32)> = Vec::with_capacity(readings.len());
+    let mut grid: HashMap<u64, (u32, f32), BuildHasherDefault<CellHasher>> =
+        HashMap::with_capacity_and_hasher(readings.len(), BuildHasherDefault::default());
+    for &(s, m) in &readings {
+        let q = cube_point(s.dir);
+        let at = q * scale;
+        let (head, brightest) = grid.entry(key(cell(at.x), cell(at.y), cell(at.z))).or_insert((NONE, m));
+        cand.push((q, m, *head));
+        *head = (cand.len() - 1) as u32;
+        *brightest = brightest.max(m);
     }
-    if grid.is_empty() {
+    if cand.is_empty() {
         return Vec::new();
     }
     let half = res as f32 * 0.5;
     let mut out = Vec::new();
-    for (k, s) in samples().enumerate() {
-        if !s.clipped || !sample_is_valid(s) {
-            continue;
-        }
-        let Some(p) = place(s.dir, res) else { continue };
-        let m = max_channel(s.radiance);
-        let [cx, cy, cz] = cell(p.cube);
+    // The cells of the face-normal coordinate: a point of the face itself
+    // is at `R / (4 rho)` exactly (`c(v)` is 1 there); one of a
+    // neighbouring face within reach, just inside it. Away from the face's
+    // edges only the face's own can be within the radius.
+    let edge = scale - 0.5;
+    for &(k, s, m) in &clipped {
+        let c = cube_point(s.dir);
+        let at = c * scale;
+        let near_edge = at.abs().cmplt(Vec3::splat(edge)).bitmask().count_ones() < 2;
+        let span = |v: f32| {
+            if v.abs() == scale && !near_edge {
+                cell(v)..=cell(v)
+            } else {
+                cell(v - 0.5)..=cell(v + 0.5)
+            }
+        };
         let mut found = false;
-        'cells: for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(list) = grid.get(&[cx + dx, cy + dy, cz + dz]) else { continue };
-                    for &(q, qm) in list {
-                        let d = (q - p.cube).abs();
+        'cells: for x in span(at.x) {
+            for y in span(at.y) {
+                for z in span(at.z) {
+                    let mut next = match grid.get(&key(x, y, z)) {
+                        Some(&(head, brightest)) if brightest >= m => head,
+                        _ => continue,
+                    };
+                    while let Some(&(q, qm, after)) = cand.get(next as usize) {
+                        let d = (q - c).abs();
                         if qm >= m && half * (d.x + d.y + d.z) <= radius {
                             found = true;
                             break 'cells;
                         }
+                        next = after;
                     }
                 }
             }
@@ -130,7 +189,7 @@ where
 /// in their order, and how many it left out. Borrowed when it leaves none.
 #[must_use]
 pub fn apply(samples: &[Sample], res: usize, radius: f32) -> (Cow<'_, [Sample]>, usize) {
-    let out = left_out(|| samples.iter(), res, radius);
+    let out = left_out(samples.iter(), res, radius);
     if out.is_empty() {
         return (Cow::Borrowed(samples), 0);
     }

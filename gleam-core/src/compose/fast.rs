@@ -2004,7 +2004,7 @@ impl IncrementalComposer {
         // may leave out another's clipped samples, which the sums cannot
         // express, so where it leaves any out the kept samples are composed
         // from scratch (views of one exposure never come here).
-        let skip = super::bound::left_out(|| self.held.values().flatten(), res, params.radius);
+        let skip = super::bound::left_out(self.held.values().flatten(), res, params.radius);
         if !skip.is_empty() {
             let kept = super::bound::without(self.held.values().flatten(), &skip);
             self.inner.compose_kept(&kept, params, clock, out)?;
