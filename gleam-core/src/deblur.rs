@@ -137,14 +137,12 @@ pub fn deblur(image: &RgbImage, region: Region, solid_angle: &[f32], boxes: f32,
     // The clip level of an 8-bit view (0: none clipped in the box), and the
     // most a pixel may gain in one exchange: a quarter of its room below
     // the ceiling, in light.
-    let level = (0..w * h).filter(|&k| image.is_clipped(at(k % w, k / w))).map(|k| pixels[k].max_element()).fold(0.0f32, f32::max);
-    let room = |v: Vec3, o: f32| {
-        if level > 0.0 {
-            (Vec3::splat(level * CEILING) - v).max(Vec3::ZERO) * (0.25 * o)
-        } else {
-            Vec3::INFINITY
-        }
+    let level = if image.clipped.is_empty() {
+        0.0
+    } else {
+        (0..w * h).filter(|&k| image.is_clipped(at(k % w, k / w))).map(|k| pixels[k].max_element()).fold(0.0f32, f32::max)
     };
+    let room = |v: Vec3, o: f32| (Vec3::splat(level * CEILING) - v).max(Vec3::ZERO) * (0.25 * o);
     let mut change = vec![Vec3::ZERO; w * h];
     for y in 0..h {
         for x in 0..w {
@@ -173,10 +171,15 @@ pub fn deblur(image: &RgbImage, region: Region, solid_angle: &[f32], boxes: f32,
                 let limit_k = vk * (most * ok);
                 let limit_q = vq * (most * oq);
                 let kept = f.min(limit_q).max(-limit_k);
-                let limited = kept.min(room(vk, ok)).max(-room(vq, oq));
+                let limited = if level > 0.0 {
+                    let l = kept.min(room(vk, ok)).max(-room(vq, oq));
+                    stats.capped += usize::from(l != kept);
+                    l
+                } else {
+                    kept
+                };
                 stats.exchanges += 1;
                 stats.limited += usize::from(kept != f);
-                stats.capped += usize::from(limited != kept);
                 change[k] += limited / ok;
                 change[q] -= limited / oq;
             }

@@ -219,15 +219,21 @@ fn the_incremental_composer_applies_the_rule_across_batches() {
     let mut store = SampleStore::new(StoreConfig { max_age_ms: 1000, capacity: 1 << 20 });
     let mut inc = IncrementalComposer::new();
     let mut fast = FastComposer::default();
-    for (k, (samples, source)) in [(&ldr, 1), (&hdr, 0)].into_iter().enumerate() {
-        store.handle_batch(Batch { source, timestamp_ms: k as i64, samples: samples.clone() }, 10).expect("batch");
-        let mut out = Composition::empty();
-        inc.apply(inc.delta(&store, 10), &params, &mut NoClock, &mut out).expect("apply");
+    // The 8-bit view alone (summed), the HDR view joins (the rule leaves
+    // some out: composed from scratch), both age out and a new 8-bit view
+    // arrives (summed again, from sums kept up to date meanwhile).
+    let steps = [(&ldr, 1, 0, 10, false), (&hdr, 0, 1, 10, true), (&ldr, 2, 1200, 1200, false)];
+    let mut out = Composition::empty();
+    for (k, (samples, source, t, now, drops)) in steps.into_iter().enumerate() {
+        store.handle_batch(Batch { source, timestamp_ms: t, samples: samples.clone() }, now).expect("batch");
+        store.handle_timeout(now);
+        inc.apply(inc.delta(&store, now), &params, &mut NoClock, &mut out).expect("apply");
         let mut held = Vec::new();
-        store.live_samples(10, &mut held);
+        store.live_samples(now, &mut held);
         let scratch = fast.compose(&held, &params, &mut NoClock).expect("compose");
-        assert_eq!(out.clipped_left_out, scratch.clipped_left_out, "batch {k}");
-        assert_eq!(out.clipped_left_out > 0, k == 1, "batch {k}");
+        assert_eq!(out.clipped_left_out, scratch.clipped_left_out, "step {k}");
+        assert_eq!(out.clipped_left_out > 0, drops, "step {k}");
+        assert_eq!(out.reached, scratch.reached, "step {k}");
         for (a, b) in out.cubemap.texels.iter().zip(&scratch.cubemap.texels) {
             assert_vec_close!(*a, *b, 1e-4 * b.max_element().max(1.0));
         }

@@ -35,7 +35,7 @@
 //! no exposures unless asked, print the same with and without the rule
 //! (docs/results.md).
 //!
-//! **Cost.** One pass over the samples when none is clipped. Otherwise the
+//! **Cost.** A look at each sample's flag when none is clipped. Otherwise the
 //! unclipped samples that read at or above the dimmest clipped one (none,
 //! for one exposure) go into a hash grid of cells `4 rho / R` wide on the
 //! cube surface, and each clipped sample looks at the (at most 8) cells
@@ -97,7 +97,11 @@ fn key(x: i32, y: i32, z: i32) -> u64 {
 /// (texel units, at least 1): ascending. Invalid samples
 /// ([`sample_is_valid`]) take no part.
 #[must_use]
-pub fn left_out<'a>(samples: impl Iterator<Item = &'a Sample>, res: usize, radius: f32) -> Vec<usize> {
+pub fn left_out<'a>(samples: impl Iterator<Item = &'a Sample> + Clone, res: usize, radius: f32) -> Vec<usize> {
+    // Views without clipped pixels (HDR ones): a look at each flag.
+    if !samples.clone().any(|s| s.clipped) {
+        return Vec::new();
+    }
     // One pass: the valid clipped samples with their positions, the valid
     // unclipped ones, each with its largest channel.
     let mut clipped: Vec<(usize, &Sample, f32)> = Vec::new();
