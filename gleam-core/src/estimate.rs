@@ -27,7 +27,7 @@ pub struct Quality {
     /// Samples composed per source.
     pub per_source: BTreeMap<SourceId, usize>,
     /// Of them, clipped samples left out because an unclipped sample within
-    /// the radius read at or above them ([`crate::compose::bound`]; 0 unless
+    /// reach read at or above them ([`crate::compose::bound`]; 0 unless
     /// views of different exposure meet).
     pub clipped_left_out: usize,
     /// Time of each stage.

@@ -1,12 +1,12 @@
 //! The bound rule (`gleam_core::compose::bound`): a clipped sample is left
-//! out where an unclipped one within the radius reads at or above it.
+//! out where an unclipped one within reach reads at or above it.
 
 mod common;
 
 use common::sample;
 use gleam_core::capture::{capture, CaptureOptions};
 use gleam_core::clock::NoClock;
-use gleam_core::compose::bound::{apply, left_out};
+use gleam_core::compose::bound::{apply, left_out, REACH};
 use gleam_core::compose::fast::{FastComposer, IncrementalComposer};
 use gleam_core::compose::reference::ReferenceComposer;
 use gleam_core::compose::{Blend, ComposeParams, Composer, Composition, FillMode};
@@ -43,13 +43,15 @@ fn a_clipped_sample_is_left_out_only_beside_a_reading_at_or_above_it() {
     // A dim clipped sample far away (another exposure's), so that every
     // reading below takes part.
     let far = clipped(at(Face::NegZ, 8.0, 8.0), 0.05);
+    // The radius is 2 texels, so the rule reaches 4 (REACH radii).
+    assert_eq!(REACH * P.radius, 4.0);
     let cases = [
         // (unclipped sample: where, value; left out?)
-        ((8.5, 8.0), 3.0, true),    // within the radius, brighter
-        ((9.0, 9.0), 1.0, true),    // at the radius (Manhattan 2), equal
-        ((8.5, 8.0), 0.99, false),  // within the radius, dimmer: a halo
-        ((10.5, 8.0), 50.0, false), // beyond the radius
-        ((9.5, 9.5), 50.0, false),  // Manhattan 3, though within 2.2 by Euclid
+        ((8.5, 8.0), 3.0, true),     // within reach, brighter
+        ((10.0, 10.0), 1.0, true),   // at the reach (Manhattan 4), equal
+        ((8.5, 8.0), 0.99, false),   // within reach, dimmer: a halo
+        ((12.5, 8.0), 50.0, false),  // beyond it
+        ((10.5, 10.5), 50.0, false), // Manhattan 5, though within 3.6 by Euclid
     ];
     for ((px, py), v, out) in cases {
         let u = sample(at(Face::PosZ, px, py), Vec3::splat(v));
@@ -92,7 +94,7 @@ fn dominated(c: &Sample, all: &[Sample], res: usize, radius: f32) -> bool {
     let cube = |d: Vec3| d / d.abs().max_element();
     let m = |v: Vec3| v.max_element();
     all.iter().any(|u| {
-        !u.clipped && m(u.radiance) >= m(c.radiance) && res as f32 * 0.5 * (cube(u.dir) - cube(c.dir)).abs().element_sum() <= radius
+        !u.clipped && m(u.radiance) >= m(c.radiance) && res as f32 * 0.5 * (cube(u.dir) - cube(c.dir)).abs().element_sum() <= REACH * radius
     })
 }
 
@@ -116,7 +118,7 @@ proptest! {
             let cube = |d: Vec3| d / d.abs().max_element();
             s.iter().any(|u| {
                 let d = res as f32 * 0.5 * (cube(u.dir) - cube(s[k].dir)).abs().element_sum();
-                (d - radius).abs() < 1e-4
+                (d - REACH * radius).abs() < 1e-4
             })
         };
         let differ: Vec<usize> = (0..s.len()).filter(|k| got.contains(k) != want.contains(k) && !near_edge(*k)).collect();

@@ -359,7 +359,7 @@ pub fn format_report(r: &UnwrapReport) -> String {
     if q.clipped_left_out > 0 {
         let _ = writeln!(
             s,
-            "bound rule: {} clipped samples left out, an unclipped sample within the radius reading at or above them",
+            "bound rule: {} clipped samples left out, an unclipped sample within twice the radius reading at or above them",
             q.clipped_left_out
         );
     }

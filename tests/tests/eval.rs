@@ -67,3 +67,37 @@ fn clipped_energy_of_a_bright_cap_is_bounded_by_its_radiance() {
     assert_eq!((dim.clipped, dim.clipped_share), (0, 0.0));
     assert!(dim.clipped_ratio.is_nan() && dim.recovered_ratio.is_nan() && (dim.unclipped_ratio - 1.0).abs() < 0.02, "{dim:?}");
 }
+
+/// Views of different exposure (`CaptureKind::Mixed`: an HDR view and an
+/// 8-bit one of the embedded map): the bound rule leaves some of the 8-bit
+/// view's clipped samples out, and that takes the SH irradiance error below
+/// both the plain unwrap's (the baseline computed apart, from the pixels)
+/// and that of the same samples with their clipped flags cleared (every
+/// reading counted, as the composers did before the rule).
+#[test]
+fn views_of_different_exposure_keep_the_hdr_views_light() {
+    use gleam_core::clock::NoClock;
+    use gleam_core::compose::fast::FastComposer;
+    use gleam_core::compose::Composer;
+    use gleam_core::sampling::{sample_view, Sample};
+    let (env, _) = gleam_peer::files::decode_env_exr(gleam_peer::DEFAULT_ENV_EXR, std::path::Path::new("default-env.exr")).expect("map");
+    let truth = GroundTruth::new(env.clone(), 64).expect("truth");
+    let views = render_views(&env, 2, CaptureKind::Mixed, None, 1);
+    assert!(views[0].image.clipped.is_empty() && views[1].image.clipped.iter().any(|&c| c), "one HDR view, one 8-bit view that clips");
+    let policy = Policy::preset("SV").expect("preset");
+    let mut samples: Vec<Sample> = Vec::new();
+    for (k, v) in views.iter().enumerate() {
+        samples.extend(sample_view(&v.image, &v.meta, &policy.sampling(k as u32)).expect("sample").0);
+    }
+    let params = policy.compose_params();
+    let mut fast = FastComposer::default();
+    let with_rule = fast.compose(&samples, &params, &mut NoClock).expect("compose");
+    let unflagged: Vec<Sample> = samples.iter().map(|s| Sample { clipped: false, ..*s }).collect();
+    let without = fast.compose(&unflagged, &params, &mut NoClock).expect("compose");
+    assert!(with_rule.clipped_left_out > 0 && without.clipped_left_out == 0);
+    let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
+    let plain = truth.evaluate_reduced(&plain_unwrap(&pairs, 64)).sh_max_rel;
+    let (w, o) = (truth.evaluate_cubemap(&with_rule.cubemap).sh_max_rel, truth.evaluate_cubemap(&without.cubemap).sh_max_rel);
+    println!("SH irradiance max rel: with the rule {w:.4}, without {o:.4}, plain unwrap {plain:.4}");
+    assert!(w < plain && w < o, "SH irradiance max rel: with the rule {w}, without {o}, plain unwrap {plain}");
+}

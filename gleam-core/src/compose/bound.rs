@@ -7,11 +7,11 @@
 //! estimate down to the clip level: the bound is treated as a reading.
 //!
 //! **The rule.** Before composing, a clipped sample `c` is left out when an
-//! unclipped sample `u` lies within the neighbourhood radius `rho` of it and
-//! reads at or above it:
+//! unclipped sample `u` reaches texels that `c` reaches, within twice the
+//! neighbourhood radius `rho` of it ([`REACH`]), and reads at or above it:
 //!
 //! ```text
-//! d(c, u) = (R / 2) |c(x_c) - c(x_u)|_1 <= rho   and   max_k u_k >= max_k c_k
+//! d(c, u) = (R / 2) |c(x_c) - c(x_u)|_1 <= REACH rho   and   max_k u_k >= max_k c_k
 //! ```
 //!
 //! with `d` the composers' cube-surface distance in texel units (seam-aware,
@@ -37,7 +37,7 @@
 //!
 //! **Cost.** A look at each sample's flag when none is clipped. Otherwise the
 //! unclipped samples that read at or above the dimmest clipped one (none,
-//! for one exposure) go into a hash grid of cells `4 rho / R` wide on the
+//! for one exposure) go into a hash grid of cells `4 REACH rho / R` wide on the
 //! cube surface, and each clipped sample looks at the (at most 8) cells
 //! within half a cell of it: linear in the samples.
 
@@ -81,6 +81,15 @@ fn cube_point(v: Vec3) -> Vec3 {
     v / v.abs().max_element()
 }
 
+/// How far, in neighbourhood radii, an unclipped reading bounds a clipped
+/// sample: 2, the distance within which the two reach common texels.
+/// Measured (docs/results.md, "Views of different exposure"): with views of
+/// different exposure, 2 lowered the mean SH error against 1 by 23 to 57 %
+/// (flat regions merged, at the SV budget and with every pixel) and 33 to
+/// 63 % (the stratified subset), lower in every row of the mixed sweep; 4
+/// was about the same as 2. Views of one exposure lose nothing at any reach.
+pub const REACH: f32 = 2.0;
+
 /// The end of a cell's list of candidates.
 const NONE: u32 = u32::MAX;
 
@@ -93,8 +102,9 @@ fn key(x: i32, y: i32, z: i32) -> u64 {
 }
 
 /// The positions, in iteration order, of the clipped samples of `samples`
-/// that the rule leaves out at face resolution `res` and radius `radius`
-/// (texel units, at least 1): ascending. Invalid samples
+/// that the rule leaves out at face resolution `res` and the composers'
+/// radius `radius` (texel units, at least 1; the rule reaches [`REACH`]
+/// times as far): ascending. Invalid samples
 /// ([`sample_is_valid`]) take no part.
 #[must_use]
 pub fn left_out<'a>(samples: impl Iterator<Item = &'a Sample> + Clone, res: usize, radius: f32) -> Vec<usize> {
@@ -122,10 +132,11 @@ pub fn left_out<'a>(samples: impl Iterator<Item = &'a Sample> + Clone, res: usiz
     if dimmest == f32::INFINITY {
         return Vec::new();
     }
-    // Cells of side `4 rho / R` in cube coordinates, twice the most two
-    // points within the radius differ by in any coordinate: a point's
+    // Cells of side `4 r / R` in cube coordinates (`r` the reach), twice
+    // the most two points within reach differ by in any coordinate: a point's
     // neighbours lie in the cells that hold its coordinates +- half a cell,
     // at most two a coordinate.
+    let radius = REACH * radius;
     let scale = res as f32 / (4.0 * radius);
     let cell = |x: f32| super::floor_exact(x);
     // Per cell, its first candidate and its brightest reading; per
@@ -150,7 +161,7 @@ pub fn left_out<'a>(samples: impl Iterator<Item = &'a Sample> + Clone, res: usiz
     // The cells of the face-normal coordinate: a point of the face itself
     // is at `R / (4 rho)` exactly (`c(v)` is 1 there); one of a
     // neighbouring face within reach, just inside it. Away from the face's
-    // edges only the face's own can be within the radius.
+    // edges only the face's own can be within reach.
     let edge = scale - 0.5;
     for &(k, s, m) in &clipped {
         let c = cube_point(s.dir);

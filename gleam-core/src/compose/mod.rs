@@ -28,7 +28,7 @@
 //! with the energy restored per block ([`Blend::Log`], [`blend`]).
 //!
 //! Both first leave out the clipped samples that an unclipped sample within
-//! the radius reads at or above ([`bound`]; none for views of one exposure),
+//! reach reads at or above ([`bound`]; none for views of one exposure),
 //! and count them ([`Composition::clipped_left_out`]).
 
 pub mod blend;
@@ -196,8 +196,8 @@ pub struct Composition {
     pub coverage: f32,
     /// Stage times (splat, resolve, fill).
     pub times: StageTimes,
-    /// Clipped samples left out because an unclipped sample within the
-    /// radius read at or above them ([`bound`]: views of different exposure).
+    /// Clipped samples left out because an unclipped sample within reach
+    /// read at or above them ([`bound`]: views of different exposure).
     pub clipped_left_out: usize,
 }
 
