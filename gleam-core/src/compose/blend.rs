@@ -95,7 +95,8 @@ pub fn from_log(v: Vec3) -> Vec3 {
 
 impl LogBlendScratch {
     /// Composes `samples` with `inner` twice, linearly and in log radiance,
-    /// and writes the log blend into `out` (module docs). `params.blend` is
+    /// each as given ([`Composer::compose_as_given`]: the bound rule was
+    /// applied before), and writes the log blend into `out` (module docs). `params.blend` is
     /// ignored (both passes are linear composer runs). Stage times are the
     /// sums of both passes; the restore is counted in `resolve_ms`. On
     /// error `out` is unchanged.
@@ -108,13 +109,13 @@ impl LogBlendScratch {
         out: &mut Composition,
     ) -> Result<(), ComposeError> {
         let linear = ComposeParams { blend: Blend::Linear, ..*params };
-        inner.compose_into(samples, &linear, clock, out)?;
+        inner.compose_as_given(samples, &linear, clock, out)?;
         // The log pass cannot fail where the linear one succeeded: the log
         // samples are valid exactly where the samples are, and the
         // parameters are the same.
         self.log_samples.clear();
         self.log_samples.extend(samples.iter().map(log_sample));
-        inner.compose_into(&self.log_samples, &linear, clock, &mut self.log_out)?;
+        inner.compose_as_given(&self.log_samples, &linear, clock, &mut self.log_out)?;
         self.finish(clock, out);
         Ok(())
     }

@@ -607,23 +607,7 @@ fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, 
 }
 
 impl Composer for FastComposer {
-    fn compose_into(
-        &mut self,
-        samples: &[Sample],
-        params: &ComposeParams,
-        clock: &mut dyn Clock,
-        out: &mut Composition,
-    ) -> Result<(), ComposeError> {
-        let (kept, left_out) = super::bound::apply(samples, params.face_res, params.radius);
-        self.compose_kept(&kept, params, clock, out)?;
-        out.clipped_left_out = left_out;
-        Ok(())
-    }
-}
-
-impl FastComposer {
-    /// [`Composer::compose_into`] of the samples the bound rule kept.
-    fn compose_kept(
+    fn compose_as_given(
         &mut self,
         samples: &[Sample],
         params: &ComposeParams,
@@ -709,6 +693,7 @@ impl FastComposer {
         let covered: f64 = self.row_cover.iter().sum();
         let splat_ms = lap.lap_ms();
         self.finish(out, res, params.fill, covered, [splat_ms, 0.0], true, &mut lap);
+        out.clipped_left_out = 0;
         Ok(())
     }
 }
@@ -2007,7 +1992,7 @@ impl IncrementalComposer {
         let skip = super::bound::left_out(self.held.values().flatten(), res, params.radius);
         if !skip.is_empty() {
             let kept = super::bound::without(self.held.values().flatten(), &skip);
-            self.inner.compose_kept(&kept, params, clock, out)?;
+            self.inner.compose_as_given(&kept, params, clock, out)?;
             out.times.splat_ms += splat_ms;
             out.clipped_left_out = skip.len();
             return Ok(());

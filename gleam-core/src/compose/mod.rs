@@ -241,8 +241,23 @@ impl Composition {
 
 /// Composes samples into a cubemap.
 pub trait Composer {
+    /// Composes `samples` into `out` as given, without the bound rule
+    /// ([`bound`]: for samples it has already been applied to), reusing
+    /// `out`'s buffers; otherwise as [`Composer::compose_into`], and
+    /// `out.clipped_left_out` is 0.
+    fn compose_as_given(
+        &mut self,
+        samples: &[Sample],
+        params: &ComposeParams,
+        clock: &mut dyn Clock,
+        out: &mut Composition,
+    ) -> Result<(), ComposeError>;
+
     /// Composes `samples` into `out`, reusing its buffers (a render loop's
-    /// steady state allocates nothing). Every sample must satisfy
+    /// steady state allocates nothing): first the bound rule leaves out the
+    /// clipped samples that unclipped readings within reach bound
+    /// ([`bound`], counted in `out.clipped_left_out`), then
+    /// [`Composer::compose_as_given`]. Every sample must satisfy
     /// [`crate::store::sample_is_valid`]; invalid ones are skipped. On error
     /// `out` is unchanged.
     fn compose_into(
@@ -251,7 +266,12 @@ pub trait Composer {
         params: &ComposeParams,
         clock: &mut dyn Clock,
         out: &mut Composition,
-    ) -> Result<(), ComposeError>;
+    ) -> Result<(), ComposeError> {
+        let (kept, left_out) = bound::apply(samples, params.face_res, params.radius);
+        self.compose_as_given(&kept, params, clock, out)?;
+        out.clipped_left_out = left_out;
+        Ok(())
+    }
 
     /// Composes `samples` into a new composition.
     fn compose(&mut self, samples: &[Sample], params: &ComposeParams, clock: &mut dyn Clock) -> Result<Composition, ComposeError> {

@@ -13,9 +13,7 @@
 //!    `r_i s_i`, so a fill never depends on which of them came first.
 
 use super::blend::LogBlendScratch;
-use super::{
-    bound, check, coverage, for_window, place, sharpness_weight, Blend, ComposeError, ComposeParams, Composer, Composition, EXACT_HIT,
-};
+use super::{check, coverage, for_window, place, sharpness_weight, Blend, ComposeError, ComposeParams, Composer, Composition, EXACT_HIT};
 use crate::clock::{Clock, Lap, StageTimes};
 use crate::cubemap::{CubeGeometry, Cubemap};
 use crate::sampling::Sample;
@@ -56,23 +54,7 @@ impl ReferenceComposer {
 }
 
 impl Composer for ReferenceComposer {
-    fn compose_into(
-        &mut self,
-        samples: &[Sample],
-        params: &ComposeParams,
-        clock: &mut dyn Clock,
-        out: &mut Composition,
-    ) -> Result<(), ComposeError> {
-        let (kept, left_out) = bound::apply(samples, params.face_res, params.radius);
-        self.compose_kept(&kept, params, clock, out)?;
-        out.clipped_left_out = left_out;
-        Ok(())
-    }
-}
-
-impl ReferenceComposer {
-    /// [`Composer::compose_into`] of the samples the bound rule kept.
-    fn compose_kept(
+    fn compose_as_given(
         &mut self,
         samples: &[Sample],
         params: &ComposeParams,
