@@ -41,6 +41,7 @@
 //! cube surface, and each clipped sample looks at the (at most 8) cells
 //! within half a cell of it: linear in the samples.
 
+use crate::cubemap::cube_point;
 use crate::sampling::Sample;
 use crate::store::sample_is_valid;
 use glam::Vec3;
@@ -74,13 +75,6 @@ impl Hasher for CellHasher {
     }
 }
 
-/// `c(v) = v / max_k |v_k|`: where direction `v` meets the cube (the
-/// composers' metric, [`super`]). `v` must be non-zero.
-#[inline]
-fn cube_point(v: Vec3) -> Vec3 {
-    v / v.abs().max_element()
-}
-
 /// How far, in neighbourhood radii, an unclipped reading bounds a clipped
 /// sample: 2, the distance within which the two reach common texels.
 /// Measured (docs/results.md, "Views of different exposure"): with views of
@@ -94,7 +88,8 @@ pub const REACH: f32 = 2.0;
 const NONE: u32 = u32::MAX;
 
 /// A cell `(x, y, z)` packed in 21 bits a coordinate (cube coordinates
-/// are within 1, so a coordinate is within `R / (4 rho) <= 512` cells).
+/// are within 1, so a coordinate is within `R / (4 REACH rho) <= 256`
+/// cells).
 #[inline]
 fn key(x: i32, y: i32, z: i32) -> u64 {
     let c = |v: i32| u64::from((v + (1 << 20)) as u32 & 0x1F_FFFF);
@@ -112,21 +107,13 @@ pub fn left_out<'a>(samples: impl Iterator<Item = &'a Sample> + Clone, res: usiz
     if !samples.clone().any(|s| s.clipped) {
         return Vec::new();
     }
-    // One pass: the valid clipped samples with their positions, the valid
-    // unclipped ones, each with its largest channel.
-    let mut clipped: Vec<(usize, &Sample, f32)> = Vec::new();
-    let mut readings: Vec<(&Sample, f32)> = Vec::new();
-    for (k, s) in samples.enumerate() {
-        if !sample_is_valid(s) {
-            continue;
-        }
-        let m = max_channel(s.radiance);
-        if s.clipped {
-            clipped.push((k, s, m));
-        } else {
-            readings.push((s, m));
-        }
-    }
+    // The valid clipped samples with their positions and largest channels.
+    let clipped: Vec<(usize, &Sample, f32)> = samples
+        .clone()
+        .enumerate()
+        .filter(|(_, s)| s.clipped && sample_is_valid(s))
+        .map(|(k, s)| (k, s, max_channel(s.radiance)))
+        .collect();
     // Only readings at or above the dimmest clipped sample can bound one.
     let dimmest = clipped.iter().map(|c| c.2).fold(f32::INFINITY, f32::min);
     if dimmest == f32::INFINITY {
@@ -141,11 +128,10 @@ pub fn left_out<'a>(samples: impl Iterator<Item = &'a Sample> + Clone, res: usiz
     let cell = |x: f32| super::floor_exact(x);
     // Per cell, its first candidate and its brightest reading; per
     // candidate, the next in its cell.
-    readings.retain(|r| r.1 >= dimmest);
-    let mut cand: Vec<(Vec3, f32, u32)> = Vec::with_capacity(readings.len());
-    let mut grid: HashMap<u64, (u32, f32), BuildHasherDefault<CellHasher>> =
-        HashMap::with_capacity_and_hasher(readings.len(), BuildHasherDefault::default());
-    for &(s, m) in &readings {
+    let readings = samples.filter(|s| !s.clipped && sample_is_valid(s)).map(|s| (s, max_channel(s.radiance))).filter(|r| r.1 >= dimmest);
+    let mut cand: Vec<(Vec3, f32, u32)> = Vec::new();
+    let mut grid: HashMap<u64, (u32, f32), BuildHasherDefault<CellHasher>> = HashMap::default();
+    for (s, m) in readings {
         let q = cube_point(s.dir);
         let at = q * scale;
         let (head, brightest) = grid.entry(key(cell(at.x), cell(at.y), cell(at.z))).or_insert((NONE, m));
