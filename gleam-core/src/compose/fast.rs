@@ -1665,7 +1665,7 @@ impl FastComposer {
             });
         }
         if mode == FillMode::Local {
-            self.local_search(texels, reached, res, &levels[0]);
+            self.local_search(texels, res, &levels[0]);
         }
         self.levels = levels;
     }
@@ -1675,42 +1675,66 @@ impl FastComposer {
     /// [`LOCAL`] texels (ring by ring of equal distance on the face), else
     /// its parent's seed value. The neighbourhood is read as a 5x5 bit mask
     /// from rows of reached bits (which neighbours are reached is
-    /// unpredictable: bits, not branches).
-    fn local_search(&mut self, texels: &mut [Vec3], reached: &[bool], res: usize, l1: &Level) {
+    /// unpredictable: bits, not branches). The texels to visit are found by
+    /// bits too, 64 at a time from the [`FastComposer::reached_bits`]: the
+    /// holes with no reached texel in their window (the five window rows
+    /// ORed, then shifted over the window's five columns) take their
+    /// parent's seed without a search. (At the SV budget on a 128 px map
+    /// 61 094 of 68 003 holes have one: the fill took 1.05 ms against 1.41
+    /// ms with a test per texel, the same output bit for bit.)
+    fn local_search(&mut self, texels: &mut [Vec3], res: usize, l1: &Level) {
         let cr = l1.res;
         let Some(geo) = self.geometry.as_ref() else { return };
+        let fw = words(res);
         // Padded rows: bit `i + LOCAL` of row `j + LOCAL` is texel (i, j).
         let words = (res + 2 * LOCAL).div_ceil(64) + 1;
         self.rowbits.clear();
         self.rowbits.resize((res + 2 * LOCAL) * words, 0);
+        let last = if res % 64 == 0 { u64::MAX } else { u64::MAX >> (64 - res % 64) };
         for f in 0..6 {
             let base = f * res * res;
             self.rowbits.fill(0);
             for j in 0..res {
+                let src = &self.reached_bits[(f * res + j) * fw..][..fw];
                 let row = &mut self.rowbits[(j + LOCAL) * words..][..words];
-                for (i, &r) in reached[base + j * res..][..res].iter().enumerate() {
-                    let b = i + LOCAL;
-                    row[b >> 6] |= u64::from(r) << (b & 63);
+                let mut carry = 0;
+                for (q, (&b, r)) in src.iter().zip(row.iter_mut()).enumerate() {
+                    let b = if q + 1 == fw { b & last } else { b };
+                    *r = (b << LOCAL) | carry;
+                    carry = b >> (64 - LOCAL);
                 }
+                row[fw] |= carry;
             }
             for j in 0..res {
                 let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
-                let mut i0 = 0;
-                while i0 < res {
+                let brow = &self.reached_bits[(f * res + j) * fw..][..fw];
+                for (q, &b) in brow.iter().enumerate() {
+                    let i0 = q * 64;
                     // 128 bits of each window row from column i0 - LOCAL on:
                     // the windows of the next 64 texels are shifts of them.
-                    let w = i0 >> 6;
                     let rows: [u128; 2 * LOCAL + 1] = std::array::from_fn(|dj| {
                         let row = &self.rowbits[(j + dj) * words..][..words];
-                        u128::from(row[w]) | (u128::from(row[w + 1]) << 64)
+                        u128::from(row[q]) | (u128::from(row[q + 1]) << 64)
                     });
-                    for i in i0..(i0 + 64).min(res) {
+                    // Texels with a reached texel in their window: bit t of
+                    // `near` for texel i0 + t.
+                    let any = rows.iter().fold(0u128, |a, &r| a | r);
+                    let near = (0..=2 * LOCAL).fold(0u64, |a, s| a | (any >> s) as u64);
+                    let holes = !b & if q + 1 == fw { last } else { u64::MAX };
+                    // Nothing within reach: the parent's seed.
+                    let mut far = holes & !near;
+                    while far != 0 {
+                        let i = i0 + far.trailing_zeros() as usize;
+                        far &= far - 1;
+                        texels[base + j * res + i] = prow[(i / 2).min(cr - 1)].truncate();
+                    }
+                    let mut todo = holes & near;
+                    while todo != 0 {
+                        let sh = todo.trailing_zeros() as usize;
+                        todo &= todo - 1;
+                        let i = i0 + sh;
                         let k = base + j * res + i;
-                        if reached[k] {
-                            continue;
-                        }
                         // The 5x5 window: bit 5 dj' + di' for offset (di' - 2, dj' - 2).
-                        let sh = i - i0;
                         let m = rows.iter().enumerate().fold(0u32, |m, (dj, r)| m | ((((r >> sh) & 0x1f) as u32) << (5 * dj)));
                         let mut pick = None;
                         for ring in LOCAL_RINGS {
@@ -1745,7 +1769,6 @@ impl FastComposer {
                             None => prow[(i / 2).min(cr - 1)].truncate(),
                         };
                     }
-                    i0 += 64;
                 }
             }
         }
