@@ -295,6 +295,70 @@ proptest! {
 }
 
 #[test]
+fn a_hole_beside_reached_texels_takes_the_nearest_of_them() {
+    // The fast composer's fills at the finest level: a texel no sample
+    // reached takes the value of the reached texel nearest to it among its
+    // four neighbours on its face (`Pyramid`, the default), or among the
+    // texels within two on its face, nearest on the face first and then by
+    // angle (`Local`). Checked here in f64 from the texels' directions,
+    // independently of the composer's tables. Samples of distinct values,
+    // sparse enough to leave holes between splats, at faces of 32 (a partial
+    // bit word) and 128 (whole words), radius 1 and 2.
+    for fill in [FillMode::Pyramid, FillMode::Local] {
+        let reach: isize = if fill == FillMode::Pyramid { 1 } else { 2 };
+        for (res, n, radius) in [(32, 400, 1.0), (128, 4000, 2.0), (128, 2500, 1.0)] {
+            let dirs = fibonacci_sphere(n);
+            let s: Vec<Sample> = dirs.iter().enumerate().map(|(k, &d)| sample(d, Vec3::splat(1.0 + k as f32))).collect();
+            let p = ComposeParams { face_res: res, radius, fill, ..P };
+            let out = FastComposer::default().compose(&s, &p, &mut NoClock).expect("fast");
+            let geo = CubeGeometry::new(res);
+            let dir64 = |k: usize| geo.dirs[k].as_dvec3().normalize();
+            let (mut checked, mut near_ties) = (0, 0);
+            for k in 0..geo.len() {
+                if out.reached[k] {
+                    continue;
+                }
+                let (f, j, i) = (k / (res * res), k / res % res, k % res);
+                // (distance² on the face, -cos, texel) of the reached texels
+                // within reach: the 4 neighbours, or the 5x5 window's rings.
+                let mut cands: Vec<(isize, f64, usize)> = Vec::new();
+                for dj in -reach..=reach {
+                    for di in -reach..=reach {
+                        let d2 = di * di + dj * dj;
+                        if d2 == 0 || d2 > reach * reach * 2 || (reach == 1 && d2 > 1) {
+                            continue;
+                        }
+                        let (Some(ni), Some(nj)) = (i.checked_add_signed(di), j.checked_add_signed(dj)) else { continue };
+                        let t = (f * res + nj) * res + ni;
+                        if ni < res && nj < res && out.reached[t] {
+                            cands.push((d2, -dir64(k).dot(dir64(t)), t));
+                        }
+                    }
+                }
+                if cands.is_empty() {
+                    continue;
+                }
+                cands.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+                checked += 1;
+                let got = out.cubemap.texels[k];
+                if got == out.cubemap.texels[cands[0].2] {
+                    continue;
+                }
+                // Only a tie within rounding may go the other way.
+                assert!(
+                    cands.len() > 1 && cands[1].0 == cands[0].0 && cands[1].1 - cands[0].1 < 1e-9 && got == out.cubemap.texels[cands[1].2],
+                    "{fill:?}, res {res}, texel {k}: {got} is not its nearest reached texel's value {} ({cands:?})",
+                    out.cubemap.texels[cands[0].2]
+                );
+                near_ties += 1;
+            }
+            eprintln!("{fill:?}, res {res}, radius {radius}: {checked} holes beside reached texels, {near_ties} near-ties");
+            assert!(checked > 1000, "res {res}: only {checked} holes beside reached texels: the case does not test the fill");
+        }
+    }
+}
+
+#[test]
 fn fast_fill_finds_the_nearest_sample() {
     // Sparse samples with distinct values: every texel the splat does not
     // reach should take the value of the nearest sample, as the reference's

@@ -25,7 +25,8 @@
 //!   splatted by the neighbouring part) and resolves only its own rows, so
 //!   every texel gets the same contributions in the same order: the output
 //!   does not depend on the parts, bit for bit. The fill's small levels are
-//!   filled on one thread, its last two steps in parts again. The threads
+//!   filled on one thread, level 1 in parts again, the finest level on one
+//!   thread. The threads
 //!   are scoped to the call.
 //! * **Resolve.** As the reference: exact hits win, else `sum w u / sum w`.
 //!   Each resolved texel is written to the map, marked reached (also as a
@@ -46,8 +47,10 @@
 //!   the nearest of the seeds of its parent and the parent's three neighbours
 //!   on its side, and, on a face edge, of the coarse texels just across the
 //!   edge (seeds cross seams at every level);
-//!   the finest level copies its parent's seed into the texels not reached,
-//!   found by their bits (a search there would cost more than the splat).
+//!   at the finest level a texel not reached takes the nearest by angle of
+//!   its four neighbours on its face that were, else its parent's seed
+//!   (both found by bits, 64 texels at a time: [`FastComposer::ring_fill`];
+//!   a wider search costs more than the splat, [`FillMode::Local`]).
 //!   Seeds and directions are `Vec4` and the nearest
 //!   candidate is chosen with selects, not branches (which one wins is
 //!   unpredictable); the dot products are summed in `Vec3::dot`'s order,
@@ -206,6 +209,9 @@ pub struct FastComposer {
     /// One face's reached flags as rows of bits, with a border of
     /// [`LOCAL`] texels (the finest level's local search).
     rowbits: Vec<u64>,
+    /// Which of two window texels is nearer by angle, per texel position
+    /// of a face ([`LocalOrder`]; built for [`FillMode::Local`] only).
+    local_order: LocalOrder,
     /// The valid samples placed on the cube, in input order.
     placed: Vec<Splat>,
     /// `texel << 32 | index into placed`, sorted, so the splat walks the
@@ -257,6 +263,7 @@ impl FastComposer {
             parent_score: Vec::new(),
             l1_best: Vec::new(),
             rowbits: Vec::new(),
+            local_order: LocalOrder::default(),
             placed: Vec::new(),
             order: Vec::new(),
             order_tmp: Vec::new(),
@@ -1579,18 +1586,11 @@ impl<'a> CoarseRows<'a> {
     }
 }
 
-/// The last step of the fill for one part: its rows of level 1 take their
-/// seeds from level 2 ([`push_rows`]), then, in [`FillMode::Pyramid`], its
-/// finest rows take their parents' ([`copy_parents`]).
+/// The last step but one of the fill for one part: its rows of level 1
+/// take their seeds from level 2 ([`push_rows`]).
 struct FillJob<'a> {
     /// The part's rows of level 1.
     l1: RowsMut<'a>,
-    /// The part's rows of the map, from global row `t0` on.
-    texels: &'a mut [Vec3],
-    /// Their reached flags as bits ([`FastComposer::reached_bits`]).
-    bits: &'a [u64],
-    /// The first global row of `texels`.
-    t0: usize,
 }
 
 impl FastComposer {
@@ -1635,56 +1635,127 @@ impl FastComposer {
             let (lo, hi) = levels.split_at_mut(l + 1);
             push_rows(&mut all_rows(&mut lo[l]), &hi[0]);
         }
-        // Level 1 and the finest level, in parts.
+        // Level 1 in parts, then the finest level.
         let (first, rest) = levels.split_at_mut(1);
         let l1 = &mut first[0];
         let l1_res = l1.res;
         let bounds = self.fill_bounds(res, l1_res);
-        // The finest rows under each part's level-1 rows.
-        let fine: Vec<usize> =
-            bounds.iter().map(|&p| if p == 6 * l1_res { 6 * res } else { p / l1_res * res + 2 * (p % l1_res) }).collect();
         let l2 = rest.first();
         {
             let Level { res: lr, dirs, value, seed, seams } = &mut *l1;
             let s = split_at_bounds(seed, &bounds, *lr);
             let v = split_at_bounds(value, &bounds, *lr);
-            let t = split_at_bounds(texels, &fine, res);
-            let r = split_rows(&self.reached_bits, &fine, words(res));
             let mut jobs = Vec::with_capacity(bounds.len() - 1);
-            for ((((w, fw), (seed, value)), texels), bits) in bounds.windows(2).zip(fine.windows(2)).zip(s.into_iter().zip(v)).zip(t).zip(r)
-            {
-                jobs.push(FillJob { l1: RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value, seams }, texels, bits, t0: fw[0] });
+            for (w, (seed, value)) in bounds.windows(2).zip(s.into_iter().zip(v)) {
+                jobs.push(FillJob { l1: RowsMut { res: *lr, dirs, g0: w[0], g1: w[1], seed, value, seams } });
             }
             run_jobs(jobs, |mut job| {
                 if let Some(l2) = l2 {
                     push_rows(&mut job.l1, l2);
                 }
-                if mode == FillMode::Pyramid {
-                    copy_parents(job.texels, job.bits, job.t0, res, &job.l1);
-                }
             });
         }
-        if mode == FillMode::Local {
-            self.local_search(texels, res, &levels[0]);
+        match mode {
+            FillMode::Local => self.local_search(texels, res, &levels[0]),
+            _ => self.ring_fill(texels, res, &levels[0]),
         }
         self.levels = levels;
     }
 
+    /// The finest level of [`FillMode::Pyramid`]: a texel not reached takes
+    /// the value of the nearest by angle of its four neighbours on its face
+    /// that were reached, if any (the first ring of [`FillMode::Local`]'s
+    /// search, [`LocalOrder`]), else its parent's seed value, from `l1`.
+    /// Decided by bits, 64 texels at a time, as [`Self::local_search`]: the
+    /// neighbours are the rows of reached bits shifted by one. (At the SV
+    /// budget on a 128 px map 27 473 of 68 003 holes have a reached
+    /// neighbour; the parent's seed is within about a parent texel of the
+    /// nearest, docs/results.md.)
+    fn ring_fill(&mut self, texels: &mut [Vec3], res: usize, l1: &Level) {
+        let cr = l1.res;
+        if self.local_order.res != res {
+            self.local_order = LocalOrder::new(res, 1);
+        }
+        let beats = &self.local_order.beats;
+        let fw = words(res);
+        let last = if res % 64 == 0 { u64::MAX } else { u64::MAX >> (64 - res % 64) };
+        let valid = |q: usize| if q + 1 == fw { last } else { u64::MAX };
+        // The first ring in bit order: up, left, right, down.
+        let offsets = [-(res as isize), -1, 1, res as isize];
+        let none = vec![0u64; fw];
+        for f in 0..6 {
+            for j in 0..res {
+                let g = f * res + j;
+                let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
+                let row = &self.reached_bits[g * fw..][..fw];
+                let up = if j > 0 { &self.reached_bits[(g - 1) * fw..][..fw] } else { &none[..] };
+                let down = if j + 1 < res { &self.reached_bits[(g + 1) * fw..][..fw] } else { &none[..] };
+                let row0 = g * res;
+                for q in 0..fw {
+                    let b = row[q] & valid(q);
+                    let mut holes = !b & valid(q);
+                    if holes == 0 {
+                        continue;
+                    }
+                    // Bit i: texel i - 1 (left), i + 1 (right) reached.
+                    let left = (b << 1) | if q > 0 { row[q - 1] >> 63 } else { 0 };
+                    let right = (b >> 1) | if q + 1 < fw { (row[q + 1] & valid(q + 1)) << 63 } else { 0 };
+                    let cand = [holes & up[q] & valid(q), holes & left, holes & right, holes & down[q] & valid(q)];
+                    let (sel, any) = ring_pick::<4>(cand, &beats[(j * fw + q) * LOCAL_PAIRS..][..6]);
+                    // Which neighbour, as two bit planes.
+                    let (p0, p1) = (sel[1] | sel[3], sel[2] | sel[3]);
+                    let mut near = any;
+                    while near != 0 {
+                        let t = near.trailing_zeros();
+                        near &= near - 1;
+                        let code = ((p0 >> t) & 1) | ((p1 >> t) & 1) << 1;
+                        let k = row0 + q * 64 + t as usize;
+                        texels[k] = texels[k.wrapping_add_signed(offsets[code as usize & 3])];
+                    }
+                    holes &= !any;
+                    // A whole word of texels with their 32 parents (an even
+                    // face): fixed-size chunks, so no index needs a bounds
+                    // check.
+                    if 2 * cr == res {
+                        if let (Some(t), Some(parents)) = (chunk_mut::<_, 64>(&mut texels[row0..], q * 64), chunk::<_, 32>(prow, q * 32)) {
+                            while holes != 0 {
+                                let i = holes.trailing_zeros() as usize & 63;
+                                holes &= holes - 1;
+                                t[i] = parents[i >> 1].truncate();
+                            }
+                            continue;
+                        }
+                    }
+                    while holes != 0 {
+                        let i = q * 64 + holes.trailing_zeros() as usize;
+                        holes &= holes - 1;
+                        texels[row0 + i] = prow[(i / 2).min(cr - 1)].truncate();
+                    }
+                }
+            }
+        }
+    }
+
     /// The finest level of [`FillMode::Local`]: a texel not reached takes the
     /// value of the reached texel of its face nearest to it by angle within
-    /// [`LOCAL`] texels (ring by ring of equal distance on the face), else
-    /// its parent's seed value. The neighbourhood is read as a 5x5 bit mask
-    /// from rows of reached bits (which neighbours are reached is
-    /// unpredictable: bits, not branches). The texels to visit are found by
-    /// bits too, 64 at a time from the [`FastComposer::reached_bits`]: the
-    /// holes with no reached texel in their window (the five window rows
-    /// ORed, then shifted over the window's five columns) take their
-    /// parent's seed without a search. (At the SV budget on a 128 px map
-    /// 61 094 of 68 003 holes have one: the fill took 1.05 ms against 1.41
-    /// ms with a test per texel, the same output bit for bit.)
+    /// [`LOCAL`] texels (ring by ring of equal distance on the face; within a
+    /// ring by angle, [`LocalOrder`]), else its parent's seed value.
+    ///
+    /// Everything is decided by bits, 64 texels at a time (which neighbours
+    /// are reached is unpredictable: bits, not branches): a ring's offset
+    /// is a shift of the face's rows of reached bits (padded by [`LOCAL`]),
+    /// and of the holes that have some reached texel in the ring, those
+    /// that take the texel at offset `a` are the ones where no other
+    /// reached texel of the ring is nearer ([`LocalOrder::beats`]). Then
+    /// each hole copies its one texel. (At the SV budget on a 128 px map
+    /// 61 094 of 68 003 holes have a reached texel within reach, most of
+    /// them in the first ring.)
     fn local_search(&mut self, texels: &mut [Vec3], res: usize, l1: &Level) {
         let cr = l1.res;
-        let Some(geo) = self.geometry.as_ref() else { return };
+        if self.local_order.res != res || self.local_order.built < LOCAL_RINGS.len() {
+            self.local_order = LocalOrder::new(res, LOCAL_RINGS.len());
+        }
+        let order = &self.local_order;
         let fw = words(res);
         // Padded rows: bit `i + LOCAL` of row `j + LOCAL` is texel (i, j).
         let words = (res + 2 * LOCAL).div_ceil(64) + 1;
@@ -1708,66 +1779,65 @@ impl FastComposer {
             for j in 0..res {
                 let prow = &l1.value[(f * cr + (j / 2).min(cr - 1)) * cr..][..cr];
                 let brow = &self.reached_bits[(f * res + j) * fw..][..fw];
+                let row0 = base + j * res;
                 for (q, &b) in brow.iter().enumerate() {
                     let i0 = q * 64;
                     // 128 bits of each window row from column i0 - LOCAL on:
-                    // the windows of the next 64 texels are shifts of them.
+                    // offset (di, dj) of texel i0 + t is bit t of
+                    // `rows[dj + LOCAL] >> (di + LOCAL)`.
                     let rows: [u128; 2 * LOCAL + 1] = std::array::from_fn(|dj| {
                         let row = &self.rowbits[(j + dj) * words..][..words];
                         u128::from(row[q]) | (u128::from(row[q + 1]) << 64)
                     });
-                    // Texels with a reached texel in their window: bit t of
-                    // `near` for texel i0 + t.
-                    let any = rows.iter().fold(0u128, |a, &r| a | r);
-                    let near = (0..=2 * LOCAL).fold(0u64, |a, s| a | (any >> s) as u64);
-                    let holes = !b & if q + 1 == fw { last } else { u64::MAX };
-                    // Nothing within reach: the parent's seed.
-                    let mut far = holes & !near;
-                    while far != 0 {
-                        let i = i0 + far.trailing_zeros() as usize;
-                        far &= far - 1;
-                        texels[base + j * res + i] = prow[(i / 2).min(cr - 1)].truncate();
-                    }
-                    let mut todo = holes & near;
-                    while todo != 0 {
-                        let sh = todo.trailing_zeros() as usize;
-                        todo &= todo - 1;
-                        let i = i0 + sh;
-                        let k = base + j * res + i;
-                        // The 5x5 window: bit 5 dj' + di' for offset (di' - 2, dj' - 2).
-                        let m = rows.iter().enumerate().fold(0u32, |m, (dj, r)| m | ((((r >> sh) & 0x1f) as u32) << (5 * dj)));
-                        let mut pick = None;
-                        for ring in LOCAL_RINGS {
-                            let hits = m & ring;
-                            if hits == 0 {
-                                continue;
-                            }
-                            let offset = |b: u32| ((b % 5) as isize - 2, (b / 5) as isize - 2);
-                            let (di, dj) = if hits.count_ones() == 1 {
-                                offset(hits.trailing_zeros())
-                            } else {
-                                // Several at this distance: the nearest by angle.
-                                let d = geo.dirs[k];
-                                let (mut best, mut at) = (f32::NEG_INFINITY, (0, 0));
-                                let mut h = hits;
-                                while h != 0 {
-                                    let (di, dj) = offset(h.trailing_zeros());
-                                    h &= h - 1;
-                                    let c = d.dot(geo.dirs[k.wrapping_add_signed(dj * res as isize + di)]);
-                                    if c > best {
-                                        best = c;
-                                        at = (di, dj);
-                                    }
-                                }
-                                at
-                            };
-                            pick = Some(k.wrapping_add_signed(dj * res as isize + di));
+                    let at = |(di, dj): (isize, isize)| (rows[(dj + LOCAL as isize) as usize] >> (di + LOCAL as isize)) as u64;
+                    let mut holes = !b & if q + 1 == fw { last } else { u64::MAX };
+                    // Per hole, which ring and which offset of it: bit
+                    // planes of a 6-bit code (ring << 3 | offset).
+                    let mut planes = [0u64; 6];
+                    let near_start = holes;
+                    let beats = &order.beats[(j * fw + q) * LOCAL_PAIRS..][..LOCAL_PAIRS];
+                    let mut pair = 0;
+                    for (r, ring) in order.rings.iter().enumerate() {
+                        if holes == 0 {
                             break;
                         }
-                        texels[k] = match pick {
-                            Some(n) => texels[n],
-                            None => prow[(i / 2).min(cr - 1)].truncate(),
+                        let n = LOCAL_RING_SIZES[r];
+                        let (sel, any) = if n == 4 {
+                            let (s4, any) = ring_pick::<4>(std::array::from_fn(|a| holes & at(ring[a])), &beats[pair..]);
+                            (std::array::from_fn(|a| if a < 4 { s4[a] } else { 0 }), any)
+                        } else {
+                            ring_pick::<8>(std::array::from_fn(|a| holes & at(ring[a])), &beats[pair..])
                         };
+                        for (a, &m) in sel.iter().enumerate() {
+                            for (bit, plane) in planes[..3].iter_mut().enumerate() {
+                                if a >> bit & 1 == 1 {
+                                    *plane |= m;
+                                }
+                            }
+                        }
+                        for (bit, plane) in planes[3..].iter_mut().enumerate() {
+                            if r >> bit & 1 == 1 {
+                                *plane |= any;
+                            }
+                        }
+                        holes &= !any;
+                        pair += n * (n - 1) / 2;
+                    }
+                    // Each hole with a reached texel within reach copies it
+                    // (one loop: a loop per offset mispredicted its exits).
+                    let mut near = near_start & !holes;
+                    while near != 0 {
+                        let t = near.trailing_zeros() as usize;
+                        near &= near - 1;
+                        let code = planes.iter().enumerate().fold(0usize, |c, (bit, &p)| c | (((p >> t) & 1) as usize) << bit);
+                        let k = row0 + i0 + t;
+                        texels[k] = texels[k.wrapping_add_signed(order.offsets[code & 63])];
+                    }
+                    // Nothing within reach: the parent's seed.
+                    while holes != 0 {
+                        let i = i0 + holes.trailing_zeros() as usize;
+                        holes &= holes - 1;
+                        texels[row0 + i] = prow[(i / 2).min(cr - 1)].truncate();
                     }
                 }
             }
@@ -1775,49 +1845,111 @@ impl FastComposer {
     }
 }
 
-/// The finest level of [`FillMode::Pyramid`]: every texel not reached
-/// among the rows from global row `t0` on that `texels` holds takes its
-/// parent's seed value, from `l1`, which holds their parents' rows (the
-/// parent's seed is within one parent texel of the nearest, and a search
-/// here would cost more than the whole splat).
-fn copy_parents(texels: &mut [Vec3], bits: &[u64], t0: usize, res: usize, l1: &RowsMut<'_>) {
-    let cr = l1.res;
-    let w = words(res);
-    for (n, (row, brow)) in texels.chunks_exact_mut(res).zip(bits.chunks_exact(w)).enumerate() {
-        let (f, j) = ((t0 + n) / res, (t0 + n) % res);
-        let prow = &l1.value[((f * cr + (j / 2).min(cr - 1)) - l1.g0) * cr..][..cr];
-        // The texels not reached, by their bits (which they are is
-        // unpredictable: no test per texel).
-        for (q, &b) in brow.iter().enumerate() {
-            let mut m = !b;
-            // A whole word of texels with their 32 parents (an even face):
-            // fixed-size chunks, so no index needs a bounds check.
-            if 2 * cr == res {
-                if let (Some(texels), Some(parents)) = (chunk_mut::<_, 64>(row, q * 64), chunk::<_, 32>(prow, q * 32)) {
-                    while m != 0 {
-                        let t = m.trailing_zeros() as usize & 63;
-                        texels[t] = parents[t >> 1].truncate();
-                        m &= m - 1;
-                    }
-                    continue;
-                }
-            }
-            if (q + 1) * 64 > res {
-                m &= u64::MAX >> (64 - res % 64);
-            }
-            while m != 0 {
-                let i = q * 64 + m.trailing_zeros() as usize;
-                row[i] = prow[(i / 2).min(cr - 1)].truncate();
-                m &= m - 1;
+/// The order of the texels of [`FillMode::Local`]'s window by angle, for
+/// every texel position of a face (the same on every face: a face's
+/// directions are `(s, t, 1)` normalized, up to a rotation).
+#[derive(Debug, Default, Clone)]
+struct LocalOrder {
+    /// Face resolution (0: not built).
+    res: usize,
+    /// The rings whose [`Self::beats`] are built (the first this many).
+    built: usize,
+    /// The rings of [`LOCAL_RINGS`], each its offsets `(di, dj)` in bit
+    /// order ([`LOCAL_RING_SIZES`] of them).
+    rings: Vec<Vec<(isize, isize)>>,
+    /// Per code `ring << 3 | offset`, the offset in texels `dj res + di`.
+    offsets: Vec<isize>,
+    /// For each face row `j` and word `q` of it, [`LOCAL_PAIRS`] words: for
+    /// each ring and pair `a < c` of its offsets (pairs numbered ring by
+    /// ring, [`pair_index`] within one), bit `i` of the word is set when
+    /// offset `a` of texel `(i, j)` is nearer to it by angle than offset
+    /// `c`, or exactly as near (computed in f64; then the first in bit
+    /// order wins, as it would scanning the ring's bits).
+    beats: Vec<u64>,
+}
+
+impl LocalOrder {
+    /// The order for faces of `res`, its first `built` rings only.
+    fn new(res: usize, built: usize) -> LocalOrder {
+        let rings: Vec<Vec<(isize, isize)>> = LOCAL_RINGS
+            .iter()
+            .map(|&ring| (0..25u32).filter(|b| ring >> b & 1 == 1).map(|b| ((b % 5) as isize - 2, (b / 5) as isize - 2)).collect())
+            .collect();
+        let fw = words(res);
+        debug_assert!(rings.iter().map(Vec::len).eq(LOCAL_RING_SIZES));
+        let mut beats = vec![0u64; LOCAL_PAIRS * res * fw];
+        let mut offsets = vec![0isize; 64];
+        for (r, ring) in rings.iter().enumerate() {
+            for (a, &(di, dj)) in ring.iter().enumerate() {
+                offsets[r << 3 | a] = dj * res as isize + di;
             }
         }
+        let dir = |i: isize, j: isize| {
+            let r = res as f64;
+            DVec3::new((i as f64 + 0.5) / r * 2.0 - 1.0, (j as f64 + 0.5) / r * 2.0 - 1.0, 1.0).normalize()
+        };
+        // Directions of the face's texels and of a border of LOCAL.
+        let side = res + 2 * LOCAL;
+        let grid: Vec<DVec3> =
+            (0..side * side).map(|k| dir((k % side) as isize - LOCAL as isize, (k / side) as isize - LOCAL as isize)).collect();
+        let mut pair = 0;
+        for ring in rings.iter().take(built) {
+            let n = ring.len();
+            for j in 0..res {
+                for i in 0..res {
+                    let at = |(di, dj): (isize, isize)| ((j + LOCAL).wrapping_add_signed(dj)) * side + (i + LOCAL).wrapping_add_signed(di);
+                    let d = grid[at((0, 0))];
+                    let mut cos = [0.0f64; 8];
+                    for (c, &o) in cos.iter_mut().zip(ring) {
+                        *c = d.dot(grid[at(o)]);
+                    }
+                    for a in 0..n {
+                        for c in a + 1..n {
+                            // Nearer, or as near (the first wins): a total
+                            // order, so each hole has one nearest.
+                            if cos[a] >= cos[c] {
+                                beats[(j * fw + i / 64) * LOCAL_PAIRS + pair + pair_index(n, a, c)] |= 1 << (i % 64);
+                            }
+                        }
+                    }
+                }
+            }
+            pair += n * (n - 1) / 2;
+        }
+        LocalOrder { res, built, rings, offsets, beats }
     }
 }
 
-/// `v`, rows of `width` elements, split at the row `bounds` (the first 0,
-/// the last the number of rows).
-fn split_rows<'a, T>(v: &'a [T], bounds: &[usize], width: usize) -> Vec<&'a [T]> {
-    bounds.windows(2).map(|w| &v[w[0] * width..w[1] * width]).collect()
+/// The sizes of the rings of [`LOCAL_RINGS`].
+const LOCAL_RING_SIZES: [usize; 5] = [4, 4, 4, 8, 4];
+
+/// Pairs of offsets within a ring, over all rings.
+const LOCAL_PAIRS: usize = 6 + 6 + 6 + 28 + 6;
+
+/// The index of pair `a < c` among the pairs of a ring of `n` offsets:
+/// `(0, 1), (0, 2), .., (1, 2), ..` in turn.
+#[inline(always)]
+const fn pair_index(n: usize, a: usize, c: usize) -> usize {
+    a * (2 * n - a - 1) / 2 + (c - a - 1)
+}
+
+/// Of the holes `cand[a]` that have a reached texel at offset `a` of a ring
+/// of `N`, those whose nearest is at `a` (`beats`: the ring's pairs'
+/// words, [`LocalOrder::beats`]), and the holes with any.
+#[inline(always)]
+fn ring_pick<const N: usize>(cand: [u64; N], beats: &[u64]) -> ([u64; 8], u64) {
+    let mut sel = [0u64; 8];
+    sel[..N].copy_from_slice(&cand);
+    let mut p = 0;
+    for a in 0..N {
+        for c in a + 1..N {
+            let w = beats[p];
+            p += 1;
+            sel[a] &= !cand[c] | w;
+            sel[c] &= !cand[a] | !w;
+        }
+    }
+    (sel, cand.iter().fold(0, |m, &c| m | c))
 }
 
 /// Texels without a seed take the value and seed of the seeded texel whose

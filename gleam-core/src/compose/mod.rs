@@ -117,9 +117,11 @@ impl std::str::FromStr for Blend {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum FillMode {
-    /// Each empty texel takes the seed its pyramid of nearest seeds gives it
-    /// (the fastest; a few percent higher log error than the reference's
-    /// nearest-sample search, docs/results.md).
+    /// Each empty texel takes the nearest by angle of its four neighbours on
+    /// its face that were reached, else the seed its pyramid of nearest
+    /// seeds gives it (the fastest; a few percent higher log error than the
+    /// reference's nearest-sample search in some configurations, lower in
+    /// others, docs/results.md).
     #[default]
     Pyramid,
     /// As `Pyramid`, but an empty texel first takes the reached texel of its
