@@ -87,9 +87,10 @@ struct PolicyArgs {
     /// Composer.
     #[arg(long, value_enum, default_value = "fast")]
     composer: ComposerArg,
-    /// How the fast composer fills the texels no sample reached: pyramid (fastest), local (a search of the
-    /// nearest reached texels first: about as accurate as the reference, slower) or exact (the reference's
-    /// nearest-sample value exactly, slower still; docs/results.md).
+    /// How the fast composer fills the texels no sample reached: pyramid (the default and fastest: the nearest
+    /// reached neighbour, else a pyramid of nearest seeds), local (a search of the nearest reached texels within
+    /// two first: slower, no more accurate on average) or exact (the reference's nearest-sample value exactly,
+    /// slower still; docs/results.md).
     #[arg(long, value_enum)]
     fill: Option<FillArg>,
     /// How the samples reaching a texel are averaged: linear (the paper's) or log (log radiance, each block's

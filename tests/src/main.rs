@@ -128,7 +128,7 @@ fn parse_offset(s: &str) -> std::result::Result<f32, String> {
 /// The fast composer's fill (`--fill`).
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 enum FillArg {
-    /// The pyramid of nearest seeds.
+    /// The pyramid of nearest seeds; a hole beside reached texels takes the nearest of them.
     Pyramid,
     /// A search of the nearest reached texels first.
     Local,

@@ -20,7 +20,8 @@
 //!   search over all samples per empty texel). The baseline.
 //! * [`fast::FastComposer`]: the same estimator, engineered: seam-aware
 //!   splatting, f64 accumulation, hole filling in time linear in the
-//!   texels by a pyramid of nearest seeds (pulled up, pushed down:
+//!   texels by a pyramid of nearest seeds (pulled up, pushed down; at the
+//!   finest level a hole beside reached texels takes the nearest of them:
 //!   [`FillMode`]), or by the reference's rule exactly through buckets of
 //!   samples ([`FillMode::Exact`], `nearest`).
 //!
@@ -124,9 +125,10 @@ pub enum FillMode {
     /// others, docs/results.md).
     #[default]
     Pyramid,
-    /// As `Pyramid`, but an empty texel first takes the reached texel of its
-    /// face nearest by angle within two texels: about as accurate as the
-    /// reference at the SV budget, and slower (docs/results.md). (Faces of
+    /// As `Pyramid`, but an empty texel takes the reached texel of its face
+    /// nearest within two texels (nearest on the face, then by angle): no
+    /// more accurate than `Pyramid` on the shared maps' means, a lower
+    /// largest excess over the reference, and slower (docs/results.md). (Faces of
     /// 8 texels or fewer have no pyramid: both modes search every reached
     /// texel there.)
     Local,
