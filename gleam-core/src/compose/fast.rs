@@ -210,7 +210,9 @@ pub struct FastComposer {
     /// [`LOCAL`] texels (the finest level's local search).
     rowbits: Vec<u64>,
     /// Which of two window texels is nearer by angle, per texel position
-    /// of a face ([`LocalOrder`]; built for [`FillMode::Local`] only).
+    /// of a face ([`LocalOrder`]; built at the first fill of a resolution:
+    /// the first ring for [`FillMode::Pyramid`], every ring for
+    /// [`FillMode::Local`]).
     local_order: LocalOrder,
     /// The valid samples placed on the cube, in input order.
     placed: Vec<Splat>,
@@ -1655,6 +1657,7 @@ impl FastComposer {
                 }
             });
         }
+        // (FillMode::Exact returned above.)
         match mode {
             FillMode::Local => self.local_search(texels, res, &levels[0]),
             _ => self.ring_fill(texels, res, &levels[0]),
