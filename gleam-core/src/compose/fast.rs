@@ -49,7 +49,7 @@
 //!   edge (seeds cross seams at every level);
 //!   at the finest level a texel not reached takes the nearest by angle of
 //!   its four neighbours on its face that were, else its parent's seed
-//!   (both found by bits, 64 texels at a time: [`FastComposer::ring_fill`];
+//!   (both found by bits, 64 texels at a time: `FastComposer::ring_fill`;
 //!   a wider search costs more than the splat, [`FillMode::Local`]).
 //!   Seeds and directions are `Vec4` and the nearest
 //!   candidate is chosen with selects, not branches (which one wins is
