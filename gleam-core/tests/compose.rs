@@ -302,11 +302,12 @@ fn a_hole_beside_reached_texels_takes_the_nearest_of_them() {
     // texels within two on its face, nearest on the face first and then by
     // angle (`Local`). Checked here in f64 from the texels' directions,
     // independently of the composer's tables. Samples of distinct values,
-    // sparse enough to leave holes between splats, at faces of 32 (a partial
-    // bit word) and 128 (whole words), radius 1 and 2.
+    // sparse enough to leave holes between splats, at faces of 9 (the
+    // smallest with a pyramid), 32, 65 and 101 (partial bit words; odd faces
+    // have no whole words of parents) and 128 (whole words), radius 1 and 2.
     for fill in [FillMode::Pyramid, FillMode::Local] {
         let reach: isize = if fill == FillMode::Pyramid { 1 } else { 2 };
-        for (res, n, radius) in [(32, 400, 1.0), (128, 4000, 2.0), (128, 2500, 1.0)] {
+        for (res, n, radius) in [(9, 30, 1.0), (32, 400, 1.0), (65, 1200, 1.0), (101, 2400, 1.0), (128, 4000, 2.0), (128, 2500, 1.0)] {
             let dirs = fibonacci_sphere(n);
             let s: Vec<Sample> = dirs.iter().enumerate().map(|(k, &d)| sample(d, Vec3::splat(1.0 + k as f32))).collect();
             let p = ComposeParams { face_res: res, radius, fill, ..P };
@@ -353,7 +354,7 @@ fn a_hole_beside_reached_texels_takes_the_nearest_of_them() {
                 near_ties += 1;
             }
             eprintln!("{fill:?}, res {res}, radius {radius}: {checked} holes beside reached texels, {near_ties} near-ties");
-            assert!(checked > 1000, "res {res}: only {checked} holes beside reached texels: the case does not test the fill");
+            assert!(checked > res * res / 8, "res {res}: only {checked} holes beside reached texels: the case does not test the fill");
         }
     }
 }
