@@ -1681,8 +1681,7 @@ impl FastComposer {
         }
         let beats = &self.local_order.beats;
         let fw = words(res);
-        let last = if res % 64 == 0 { u64::MAX } else { u64::MAX >> (64 - res % 64) };
-        let valid = |q: usize| if q + 1 == fw { last } else { u64::MAX };
+        let valid = |q: usize| valid_bits(res, q);
         // The first ring in bit order: up, left, right, down.
         let offsets = [-(res as isize), -1, 1, res as isize];
         let none = vec![0u64; fw];
@@ -1696,7 +1695,7 @@ impl FastComposer {
                 let row0 = g * res;
                 for q in 0..fw {
                     let b = row[q] & valid(q);
-                    let mut holes = !b & valid(q);
+                    let holes = !b & valid(q);
                     if holes == 0 {
                         continue;
                     }
@@ -1715,25 +1714,7 @@ impl FastComposer {
                         let k = row0 + q * 64 + t as usize;
                         texels[k] = texels[k.wrapping_add_signed(offsets[code as usize & 3])];
                     }
-                    holes &= !any;
-                    // A whole word of texels with their 32 parents (an even
-                    // face): fixed-size chunks, so no index needs a bounds
-                    // check.
-                    if 2 * cr == res {
-                        if let (Some(t), Some(parents)) = (chunk_mut::<_, 64>(&mut texels[row0..], q * 64), chunk::<_, 32>(prow, q * 32)) {
-                            while holes != 0 {
-                                let i = holes.trailing_zeros() as usize & 63;
-                                holes &= holes - 1;
-                                t[i] = parents[i >> 1].truncate();
-                            }
-                            continue;
-                        }
-                    }
-                    while holes != 0 {
-                        let i = q * 64 + holes.trailing_zeros() as usize;
-                        holes &= holes - 1;
-                        texels[row0 + i] = prow[(i / 2).min(cr - 1)].truncate();
-                    }
+                    copy_parents(&mut texels[row0..row0 + res], q, holes & !any, prow);
                 }
             }
         }
@@ -1764,7 +1745,6 @@ impl FastComposer {
         let words = (res + 2 * LOCAL).div_ceil(64) + 1;
         self.rowbits.clear();
         self.rowbits.resize((res + 2 * LOCAL) * words, 0);
-        let last = if res % 64 == 0 { u64::MAX } else { u64::MAX >> (64 - res % 64) };
         for f in 0..6 {
             let base = f * res * res;
             self.rowbits.fill(0);
@@ -1773,7 +1753,7 @@ impl FastComposer {
                 let row = &mut self.rowbits[(j + LOCAL) * words..][..words];
                 let mut carry = 0;
                 for (q, (&b, r)) in src.iter().zip(row.iter_mut()).enumerate() {
-                    let b = if q + 1 == fw { b & last } else { b };
+                    let b = b & valid_bits(res, q);
                     *r = (b << LOCAL) | carry;
                     carry = b >> (64 - LOCAL);
                 }
@@ -1793,7 +1773,7 @@ impl FastComposer {
                         u128::from(row[q]) | (u128::from(row[q + 1]) << 64)
                     });
                     let at = |(di, dj): (isize, isize)| (rows[(dj + LOCAL as isize) as usize] >> (di + LOCAL as isize)) as u64;
-                    let mut holes = !b & if q + 1 == fw { last } else { u64::MAX };
+                    let mut holes = !b & valid_bits(res, q);
                     // Per hole, which ring and which offset of it: bit
                     // planes of a 6-bit code (ring << 3 | offset).
                     let mut planes = [0u64; 6];
@@ -1806,8 +1786,7 @@ impl FastComposer {
                         }
                         let n = LOCAL_RING_SIZES[r];
                         let (sel, any) = if n == 4 {
-                            let (s4, any) = ring_pick::<4>(std::array::from_fn(|a| holes & at(ring[a])), &beats[pair..]);
-                            (std::array::from_fn(|a| if a < 4 { s4[a] } else { 0 }), any)
+                            ring_pick::<4>(std::array::from_fn(|a| holes & at(ring[a])), &beats[pair..])
                         } else {
                             ring_pick::<8>(std::array::from_fn(|a| holes & at(ring[a])), &beats[pair..])
                         };
@@ -1837,14 +1816,45 @@ impl FastComposer {
                         texels[k] = texels[k.wrapping_add_signed(order.offsets[code & 63])];
                     }
                     // Nothing within reach: the parent's seed.
-                    while holes != 0 {
-                        let i = i0 + holes.trailing_zeros() as usize;
-                        holes &= holes - 1;
-                        texels[row0 + i] = prow[(i / 2).min(cr - 1)].truncate();
-                    }
+                    copy_parents(&mut texels[row0..row0 + res], q, holes, prow);
                 }
             }
         }
+    }
+}
+
+/// The texels of word `q` of one face row `row` (its parents' row of level 1
+/// `prow`) whose bits are set in `holes` take their parent's seed value.
+#[inline(always)]
+fn copy_parents(row: &mut [Vec3], q: usize, mut holes: u64, prow: &[Vec4]) {
+    let (res, cr) = (row.len(), prow.len());
+    // A whole word of texels with their 32 parents (an even face):
+    // fixed-size chunks, so no index needs a bounds check.
+    if 2 * cr == res {
+        if let (Some(t), Some(parents)) = (chunk_mut::<_, 64>(row, q * 64), chunk::<_, 32>(prow, q * 32)) {
+            while holes != 0 {
+                let i = holes.trailing_zeros() as usize & 63;
+                holes &= holes - 1;
+                t[i] = parents[i >> 1].truncate();
+            }
+            return;
+        }
+    }
+    while holes != 0 {
+        let i = q * 64 + holes.trailing_zeros() as usize;
+        holes &= holes - 1;
+        row[i] = prow[(i / 2).min(cr - 1)].truncate();
+    }
+}
+
+/// The mask of the valid bits of word `q` of a row of `res` bits.
+#[inline(always)]
+fn valid_bits(res: usize, q: usize) -> u64 {
+    let n = res - (q * 64).min(res);
+    if n >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << n) - 1
     }
 }
 
@@ -1879,7 +1889,6 @@ impl LocalOrder {
             .map(|&ring| (0..25u32).filter(|b| ring >> b & 1 == 1).map(|b| ((b % 5) as isize - 2, (b / 5) as isize - 2)).collect())
             .collect();
         let fw = words(res);
-        debug_assert!(rings.iter().map(Vec::len).eq(LOCAL_RING_SIZES));
         let mut beats = vec![0u64; LOCAL_PAIRS * res * fw];
         let mut offsets = vec![0isize; 64];
         for (r, ring) in rings.iter().enumerate() {
@@ -1923,11 +1932,26 @@ impl LocalOrder {
     }
 }
 
-/// The sizes of the rings of [`LOCAL_RINGS`].
-const LOCAL_RING_SIZES: [usize; 5] = [4, 4, 4, 8, 4];
+/// The sizes of the rings of [`LOCAL_RINGS`] (4, 4, 4, 8, 4).
+const LOCAL_RING_SIZES: [usize; 5] = {
+    let mut n = [0; 5];
+    let mut r = 0;
+    while r < 5 {
+        n[r] = LOCAL_RINGS[r].count_ones() as usize;
+        r += 1;
+    }
+    n
+};
 
-/// Pairs of offsets within a ring, over all rings.
-const LOCAL_PAIRS: usize = 6 + 6 + 6 + 28 + 6;
+/// Pairs of offsets within a ring, over all rings (52).
+const LOCAL_PAIRS: usize = {
+    let (mut p, mut r) = (0, 0);
+    while r < 5 {
+        p += LOCAL_RING_SIZES[r] * (LOCAL_RING_SIZES[r] - 1) / 2;
+        r += 1;
+    }
+    p
+};
 
 /// The index of pair `a < c` among the pairs of a ring of `n` offsets:
 /// `(0, 1), (0, 2), .., (1, 2), ..` in turn.
