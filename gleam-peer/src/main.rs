@@ -59,7 +59,8 @@ enum OrderArg {
 /// Policy choice shared by the commands that compose.
 #[derive(clap::Args, Debug)]
 struct PolicyArgs {
-    /// Preset of the paper's Table 1: SV (the default), MV1, MV2, MV3, MV4, MV5.
+    /// Preset of the paper's Table 1: SV (the default), MV1, MV2, MV3, MV4, MV5. `unwrap` and `demo` take SV's
+    /// settings with every ball pixel unless this or --samples is given (still views are composed once).
     #[arg(long)]
     policy: Option<String>,
     /// Samples taken per view (overrides the preset).
@@ -141,11 +142,15 @@ impl PolicyArgs {
 
     /// The policy asked for; `still` (unwrap, demo: one estimate from still
     /// views) takes `unwrap::STILL_VIEWS_ORDER` unless `--order` is given,
-    /// a peer's stream the preset's (stratified).
+    /// a peer's stream the preset's (stratified), and, without `--policy`
+    /// and `--samples`, every ball pixel (`unwrap::STILL_VIEWS_BUDGET`).
     fn build(&self, still: bool) -> Result<(Policy, ComposerKind)> {
         let mut p = Policy::preset(self.policy.as_deref().unwrap_or("SV"))?;
         if still {
             p.order = unwrap::STILL_VIEWS_ORDER;
+            if self.policy.is_none() && self.samples.is_none() {
+                p.samples_per_list = unwrap::STILL_VIEWS_BUDGET;
+            }
         }
         if let Some(v) = self.samples {
             p.samples_per_list = v;

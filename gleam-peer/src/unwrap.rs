@@ -27,6 +27,17 @@ use std::time::Instant;
 /// there merging lost (the classroom's log error 0.0714 against 0.0576).
 pub const STILL_VIEWS_ORDER: SampleOrder = SampleOrder::Merged;
 
+/// The samples a view `unwrap` (and `demo`) take when neither `--policy` nor
+/// `--samples` is given: the largest budget a policy accepts, above any
+/// view's ball pixels, so every ball pixel is a sample (SV's other
+/// settings). Still views are composed once, so the presets' budgets,
+/// which bound a peer's composition at 30 Hz, buy nothing there: on the
+/// estimator issue's six maps every ball pixel gave a lower log error than
+/// the SV budget in all 48 configurations and a lower SH error in 28
+/// (docs/results.md, "Ground-truth error of `unwrap`"). The reference
+/// composer's search over all samples grows with their number.
+pub const STILL_VIEWS_BUDGET: usize = 10_000_000;
+
 /// What `unwrap` was asked to do.
 #[derive(Debug, Clone)]
 pub struct UnwrapOptions {
@@ -292,8 +303,12 @@ pub fn format_report(r: &UnwrapReport) -> String {
     let p = &r.policy;
     let _ = writeln!(
         s,
-        "policy: {} samples/list, age {} ms, face {} px, radius {} texels, reliability {}, order {}, clipped pixels: {}, deblur {} boxes; composer {}, blend {}",
-        p.samples_per_list,
+        "policy: {}, age {} ms, face {} px, radius {} texels, reliability {}, order {}, clipped pixels: {}, deblur {} boxes; composer {}, blend {}",
+        if p.samples_per_list == STILL_VIEWS_BUDGET {
+            "every ball pixel a sample".to_string()
+        } else {
+            format!("{} samples/list", p.samples_per_list)
+        },
         p.max_age_ms,
         p.face_res,
         p.radius,

@@ -88,13 +88,42 @@ fn render_then_unwrap_multi_view_with_json_report() {
 }
 
 #[test]
+fn unwrap_takes_every_ball_pixel_unless_a_policy_or_a_budget_is_given() {
+    // Still views are composed once: without --policy and --samples every
+    // ball pixel is a sample (SV's other settings); a preset or a budget
+    // given keeps its budget.
+    let env = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/default-env.exr");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let prefix = dir.path().join("v");
+    let o = run(&["render", "--env", env.to_str().expect("utf-8"), "--out", prefix.to_str().expect("utf-8")]);
+    assert!(o.status.success(), "render failed: {}", text(&o));
+    let view = format!("{}:{}", prefix.with_extension("exr").display(), prefix.with_extension("json").display());
+    let out = dir.path().join("map.exr");
+    let unwrap = |extra: &[&str]| {
+        let o = run(&[&["unwrap", "--view", &view, "--out", out.to_str().expect("utf-8"), "--json"][..], extra].concat());
+        assert!(o.status.success(), "{}", text(&o));
+        (text(&o), last_json(&o))
+    };
+    let count = |r: &serde_json::Value, what: &str| r["views"][0]["sampling"][what].as_u64().expect("a count");
+    let (all_text, all) = unwrap(&[]);
+    assert!(count(&all, "footprint") > 4000, "the view has more ball pixels than SV's budget: {all_text}");
+    assert_eq!(count(&all, "emitted"), count(&all, "footprint"), "{all_text}");
+    assert!(all_text.contains("policy: every ball pixel a sample, age 200 ms, face 128 px"), "{all_text}");
+    let (sv_text, sv) = unwrap(&["--policy", "SV"]);
+    assert_eq!(count(&sv, "emitted"), 4000, "{sv_text}");
+    assert!(sv_text.contains("policy: 4000 samples/list"), "{sv_text}");
+    let (_, budget) = unwrap(&["--samples", "1000"]);
+    assert_eq!(count(&budget, "emitted"), 1000);
+}
+
+#[test]
 fn clipped_pixels_of_an_8_bit_view_are_recovered_unless_asked_not_to() {
-    // The embedded map, exposed so that its brightest sky clips (149 of
-    // 4000 samples): by default the clipped regions are recovered from
-    // their halo (reported per view), with `--clip bound` they stay at the
-    // clip level; the recovered light brings the SH irradiance and the log
-    // radiance nearer the truth (measured: 0.1655 against 0.1983, 0.1611
-    // against 0.1695).
+    // The embedded map, exposed so that its brightest sky clips (203 of
+    // 5452 ball pixels, each a sample: `unwrap`'s default): by default the
+    // clipped regions are recovered from their halo (reported per view),
+    // with `--clip bound` they stay at the clip level; the recovered light
+    // brings the SH irradiance and the log radiance nearer the truth
+    // (measured: 0.1662 against 0.1993, 0.1475 against 0.1568).
     let env = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/default-env.exr");
     let env_s = env.to_str().expect("utf-8");
     let dir = tempfile::tempdir().expect("tempdir");
