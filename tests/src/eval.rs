@@ -77,18 +77,36 @@ pub fn auto_exposure(env: &EquirectMap) -> f64 {
 }
 
 /// Rays a pixel side on the ball in [`render_views`] (each pixel averages
-/// `SUPERSAMPLE²` rays over its footprint).
-pub const SUPERSAMPLE: u32 = 4;
+/// `SUPERSAMPLE²` rays over its footprint). 16 since stop 26: with 4 the
+/// mean over a rim pixel's footprint was not converged where the light
+/// changes within it, by as much as some of the gaps the estimator's floors
+/// judge (bridge with eight views: the plain unwrap's SH error 0.0059 with
+/// 4, 0.0072 with 12 and 16); from 12 to 16 no figure measured moved by more
+/// than 0.0004 (docs/results.md, "The synthetic sensor, converged").
+pub const SUPERSAMPLE: u32 = 16;
 
-/// Renders `n` ring views of `env`.
+/// Renders `n` ring views of `env` ([`SUPERSAMPLE`] rays a pixel side).
 #[must_use]
 pub fn render_views(env: &EquirectMap, n: usize, kind: CaptureKind, pose_error: Option<PoseError>, seed: u64) -> Vec<LoadedView> {
+    render_views_with(env, n, kind, pose_error, seed, SUPERSAMPLE)
+}
+
+/// [`render_views`] with `rays` rays a pixel side (at least 1).
+#[must_use]
+pub fn render_views_with(
+    env: &EquirectMap,
+    n: usize,
+    kind: CaptureKind,
+    pose_error: Option<PoseError>,
+    seed: u64,
+    rays: u32,
+) -> Vec<LoadedView> {
     ring_viewpoints(n)
         .iter()
         .enumerate()
         .map(|(k, vp)| {
             let opts = CaptureOptions {
-                supersample: SUPERSAMPLE,
+                supersample: rays.max(1),
                 ldr_exposure: match kind {
                     CaptureKind::Hdr => None,
                     CaptureKind::Ldr => Some(auto_exposure(env)),
@@ -114,6 +132,9 @@ pub struct PlainVariants {
     /// Each pixel spread over its footprint (`plain-footprint`): what binning
     /// each pixel whole by its centre is worth.
     pub footprint: bool,
+    /// The capture's rays a pixel side, which the footprint variant follows
+    /// (0: [`SUPERSAMPLE`]).
+    pub rays: u32,
 }
 
 /// Evaluates plain, each composer, given `plain_offset` the plain unwrap
@@ -132,7 +153,8 @@ pub fn evaluate(
     composers: &[ComposerKind],
     variants: PlainVariants,
 ) -> anyhow::Result<Vec<Row>> {
-    let PlainVariants { offset: plain_offset, footprint: plain_footprint } = variants;
+    let PlainVariants { offset: plain_offset, footprint: plain_footprint, rays } = variants;
+    let rays = if rays == 0 { SUPERSAMPLE } else { rays };
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
     let plain = plain_unwrap(&pairs, truth.reduced.width);
     let footprint: usize = views
@@ -181,7 +203,7 @@ pub fn evaluate(
         });
     }
     if plain_footprint {
-        let est = plain_unwrap_footprint(&pairs, truth.reduced.width, SUPERSAMPLE)?;
+        let est = plain_unwrap_footprint(&pairs, truth.reduced.width, rays)?;
         rows.push(Row {
             map: map.to_string(),
             views: views.len(),

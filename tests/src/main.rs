@@ -10,7 +10,7 @@ use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
 use gleam_core::view::{MAX_EXPOSURE, MIN_EXPOSURE};
-use gleam_sim::eval::{evaluate, render_views, CaptureKind, PlainVariants, Row};
+use gleam_sim::eval::{evaluate, render_views, render_views_with, CaptureKind, PlainVariants, Row, SUPERSAMPLE};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
@@ -290,6 +290,10 @@ enum Command {
         /// exposure).
         #[arg(long, value_delimiter = ',', default_value = "HDR,8-bit", value_parser = parse_capture)]
         captures: Vec<CaptureKind>,
+        /// Rays a pixel side of the synthetic sensor (1 to 64; 16 since stop 26, 4 before: `--rays 4` gives the
+        /// tables of earlier stops).
+        #[arg(long, default_value_t = SUPERSAMPLE, value_parser = clap::value_parser!(u32).range(1..=64))]
+        rays: u32,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -658,6 +662,7 @@ fn try_main() -> Result<()> {
             plain_footprint,
             cmp_width,
             captures,
+            rays,
             json,
         } => {
             let mut p = Policy::preset(&policy)?;
@@ -697,8 +702,8 @@ fn try_main() -> Result<()> {
                 let (truth, map) = load_at(&maps_dir, name, cmp_width)?;
                 for &n in &views {
                     for &kind in &captures {
-                        let v = render_views(&map, n, kind, None, 1);
-                        let variants = PlainVariants { offset: plain_offset, footprint: plain_footprint };
+                        let v = render_views_with(&map, n, kind, None, 1, rays);
+                        let variants = PlainVariants { offset: plain_offset, footprint: plain_footprint, rays };
                         let r = evaluate(name, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast], variants)?;
                         eprint!(".");
                         rows.extend(r);
