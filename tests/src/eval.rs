@@ -243,9 +243,9 @@ pub struct ClippedEnergy {
 /// poses, HDR and 8-bit auto-exposed ([`render_views`]), every ball pixel
 /// sampled from both, pixel for pixel (the 8-bit views twice: clipped
 /// pixels at their bound, and recovered from their halo).
-pub fn clipped_energy(env: &EquirectMap, n: usize) -> anyhow::Result<ClippedEnergy> {
-    let hdr = render_views(env, n, CaptureKind::Hdr, None, 1);
-    let ldr = render_views(env, n, CaptureKind::Ldr, None, 1);
+pub fn clipped_energy(env: &EquirectMap, n: usize, rays: u32) -> anyhow::Result<ClippedEnergy> {
+    let hdr = render_views_with(env, n, CaptureKind::Hdr, None, 1, rays);
+    let ldr = render_views_with(env, n, CaptureKind::Ldr, None, 1, rays);
     let opts = gleam_core::sampling::SamplingOptions {
         budget: usize::MAX,
         order: gleam_core::sampling::SampleOrder::Stratified,

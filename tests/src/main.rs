@@ -10,7 +10,7 @@ use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
 use gleam_core::view::{MAX_EXPOSURE, MIN_EXPOSURE};
-use gleam_sim::eval::{evaluate, render_views, render_views_with, CaptureKind, PlainVariants, Row, SUPERSAMPLE};
+use gleam_sim::eval::{evaluate, render_views_with, CaptureKind, PlainVariants, Row, SUPERSAMPLE};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
@@ -93,6 +93,10 @@ struct Sweep {
     /// Numbers of views (each 1 to 64).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8", value_parser = parse_views)]
     views: Vec<usize>,
+    /// Rays a pixel side of the synthetic sensor (1 to 64; 16 since stop 26, 4 before: `--rays 4` gives the
+    /// outputs of earlier stops).
+    #[arg(long, default_value_t = SUPERSAMPLE, value_parser = clap::value_parser!(u32).range(1..=64))]
+    rays: u32,
 }
 
 /// A number of views for [`Sweep::views`]: 1 to 64.
@@ -290,10 +294,6 @@ enum Command {
         /// exposure).
         #[arg(long, value_delimiter = ',', default_value = "HDR,8-bit", value_parser = parse_capture)]
         captures: Vec<CaptureKind>,
-        /// Rays a pixel side of the synthetic sensor (1 to 64; 16 since stop 26, 4 before: `--rays 4` gives the
-        /// tables of earlier stops).
-        #[arg(long, default_value_t = SUPERSAMPLE, value_parser = clap::value_parser!(u32).range(1..=64))]
-        rays: u32,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -647,7 +647,7 @@ fn try_main() -> Result<()> {
         }
         Command::Host { state_dir, queue } => gleam_sim::relaybench::host_main(&state_dir, queue)?,
         Command::EstimatorError {
-            sweep: Sweep { maps_dir, maps, views },
+            sweep: Sweep { maps_dir, maps, views, rays },
             policy,
             samples,
             sharpness,
@@ -662,7 +662,6 @@ fn try_main() -> Result<()> {
             plain_footprint,
             cmp_width,
             captures,
-            rays,
             json,
         } => {
             let mut p = Policy::preset(&policy)?;
@@ -751,7 +750,7 @@ fn try_main() -> Result<()> {
                 std::fs::write(&path, serde_json::to_string_pretty(&rows)?).with_context(|| format!("writing {}", path.display()))?;
             }
         }
-        Command::LogErrorByCell { sweep: Sweep { maps_dir, maps, views }, samples } => {
+        Command::LogErrorByCell { sweep: Sweep { maps_dir, maps, views, rays }, samples } => {
             let mut p = Policy::preset("SV")?;
             p.samples_per_list = samples;
             p.validate()?;
@@ -760,7 +759,7 @@ fn try_main() -> Result<()> {
             println!("|---|---|---|---|---|---|");
             for (name, (truth, map)) in &loaded {
                 for &n in &views {
-                    let v = render_views(map, n, CaptureKind::Hdr, None, 1);
+                    let v = render_views_with(map, n, CaptureKind::Hdr, None, 1, rays);
                     let bins = gleam_sim::eval::log_error_by_cell(truth, &v, &p)?;
                     for b in &bins {
                         let range = match b.pixels {
@@ -775,7 +774,7 @@ fn try_main() -> Result<()> {
                 }
             }
         }
-        Command::ClippedEnergy { sweep: Sweep { maps_dir, maps, views } } => {
+        Command::ClippedEnergy { sweep: Sweep { maps_dir, maps, views, rays } } => {
             let loaded = load_all(&maps_dir, &maps)?;
             println!(
                 "| map | views | ball pixels | clipped | clipped share of the HDR energy | HDR / 8-bit energy, clipped | recovered from the halo / 8-bit, clipped | HDR / 8-bit energy, not clipped |"
@@ -783,7 +782,7 @@ fn try_main() -> Result<()> {
             println!("|---|---|---|---|---|---|---|---|");
             for (name, (_, map)) in &loaded {
                 for &n in &views {
-                    let e = gleam_sim::eval::clipped_energy(map, n)?;
+                    let e = gleam_sim::eval::clipped_energy(map, n, rays)?;
                     println!(
                         "| {name} | {n} | {} | {} | {:.3} | {:.2} | {:.2} | {:.3} |",
                         e.pixels, e.clipped, e.clipped_share, e.clipped_ratio, e.recovered_ratio, e.unclipped_ratio
@@ -791,7 +790,7 @@ fn try_main() -> Result<()> {
                 }
             }
         }
-        Command::CompareModels { sweep: Sweep { maps_dir, maps, views } } => {
+        Command::CompareModels { sweep: Sweep { maps_dir, maps, views, rays } } => {
             let mut results: Vec<(String, f64, f64, usize)> = Vec::new();
             let configs: Vec<(String, Reliability, SampleOrder, Option<PoseError>)> = {
                 let mut v = Vec::new();
@@ -818,7 +817,7 @@ fn try_main() -> Result<()> {
                 for m in &maps {
                     let (truth, map) = load(&maps_dir, m)?;
                     for &nv in &views {
-                        let v = render_views(&map, nv, CaptureKind::Hdr, *pe, 7);
+                        let v = render_views_with(&map, nv, CaptureKind::Hdr, *pe, 7, rays);
                         let r = evaluate(m, &truth, &v, CaptureKind::Hdr, &p, &[ComposerKind::Fast], PlainVariants::default())?;
                         sl += f64::from(r[1].error.log_rmse);
                         ss += f64::from(r[1].error.sh_max_rel);

@@ -46,7 +46,7 @@ fn clipped_energy_of_a_bright_cap_is_bounded_by_its_radiance() {
     let env = EquirectMap::from_fn(256, 128, |d| Vec3::splat(if d.y > 0.95 { l } else { b }));
     let m = env.mean();
     let exposure = 0.18 / f64::from(0.2126 * m.x + 0.7152 * m.y + 0.0722 * m.z);
-    let e = gleam_sim::eval::clipped_energy(&env, 2).expect("clipped energy");
+    let e = gleam_sim::eval::clipped_energy(&env, 2, gleam_sim::eval::SUPERSAMPLE).expect("clipped energy");
     let top = f64::from(l) * exposure;
     assert!(top > 2.0, "the cap must clip: L exposure = {top}");
     assert!(e.clipped > 0 && e.clipped < e.pixels / 4, "{} of {} clipped", e.clipped, e.pixels);
@@ -63,7 +63,8 @@ fn clipped_energy_of_a_bright_cap_is_bounded_by_its_radiance() {
         e.clipped_ratio
     );
     // A dim map clips nothing.
-    let dim = gleam_sim::eval::clipped_energy(&EquirectMap::filled(64, 32, Vec3::splat(0.2)), 1).expect("clipped energy");
+    let dim = gleam_sim::eval::clipped_energy(&EquirectMap::filled(64, 32, Vec3::splat(0.2)), 1, gleam_sim::eval::SUPERSAMPLE)
+        .expect("clipped energy");
     assert_eq!((dim.clipped, dim.clipped_share), (0, 0.0));
     assert!(dim.clipped_ratio.is_nan() && dim.recovered_ratio.is_nan() && (dim.unclipped_ratio - 1.0).abs() < 0.02, "{dim:?}");
 }
