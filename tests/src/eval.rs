@@ -124,7 +124,7 @@ pub fn render_views_with(
 
 /// Which variants of the plain unwrap [`evaluate`] adds after the
 /// composers' rows (the plain unwrap itself always comes first).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlainVariants {
     /// Binned on a grid offset by this many cells (`plain-offset`): what
     /// binning on the comparison grid is worth.
@@ -132,9 +132,15 @@ pub struct PlainVariants {
     /// Each pixel spread over its footprint (`plain-footprint`): what binning
     /// each pixel whole by its centre is worth.
     pub footprint: bool,
-    /// The capture's rays a pixel side, which the footprint variant follows
-    /// (0: [`SUPERSAMPLE`]).
+    /// The capture's rays a pixel side, which the footprint variant follows.
     pub rays: u32,
+}
+
+impl Default for PlainVariants {
+    /// No variant; the footprint of [`SUPERSAMPLE`] rays.
+    fn default() -> PlainVariants {
+        PlainVariants { offset: None, footprint: false, rays: SUPERSAMPLE }
+    }
 }
 
 /// Evaluates plain, each composer, given `plain_offset` the plain unwrap
@@ -154,7 +160,6 @@ pub fn evaluate(
     variants: PlainVariants,
 ) -> anyhow::Result<Vec<Row>> {
     let PlainVariants { offset: plain_offset, footprint: plain_footprint, rays } = variants;
-    let rays = if rays == 0 { SUPERSAMPLE } else { rays };
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
     let plain = plain_unwrap(&pairs, truth.reduced.width);
     let footprint: usize = views

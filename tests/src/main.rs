@@ -818,7 +818,15 @@ fn try_main() -> Result<()> {
                     let (truth, map) = load(&maps_dir, m)?;
                     for &nv in &views {
                         let v = render_views_with(&map, nv, CaptureKind::Hdr, *pe, 7, rays);
-                        let r = evaluate(m, &truth, &v, CaptureKind::Hdr, &p, &[ComposerKind::Fast], PlainVariants::default())?;
+                        let r = evaluate(
+                            m,
+                            &truth,
+                            &v,
+                            CaptureKind::Hdr,
+                            &p,
+                            &[ComposerKind::Fast],
+                            PlainVariants { rays, ..PlainVariants::default() },
+                        )?;
                         sl += f64::from(r[1].error.log_rmse);
                         ss += f64::from(r[1].error.sh_max_rel);
                         n += 1;

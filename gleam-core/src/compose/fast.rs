@@ -1682,8 +1682,9 @@ impl FastComposer {
         let beats = &self.local_order.beats;
         let fw = words(res);
         let valid = |q: usize| valid_bits(res, q);
-        // The first ring in bit order: up, left, right, down.
-        let offsets = [-(res as isize), -1, 1, res as isize];
+        // The first ring in bit order (up, left, right, down), as texel
+        // offsets: codes `0 << 3 | a` of `LocalOrder::offsets`.
+        let offsets: [isize; 4] = std::array::from_fn(|a| self.local_order.offsets[a]);
         let none = vec![0u64; fw];
         for f in 0..6 {
             for j in 0..res {
@@ -1702,7 +1703,7 @@ impl FastComposer {
                     // Bit i: texel i - 1 (left), i + 1 (right) reached.
                     let left = (b << 1) | if q > 0 { row[q - 1] >> 63 } else { 0 };
                     let right = (b >> 1) | if q + 1 < fw { (row[q + 1] & valid(q + 1)) << 63 } else { 0 };
-                    let cand = [holes & up[q] & valid(q), holes & left, holes & right, holes & down[q] & valid(q)];
+                    let cand = [holes & up[q], holes & left, holes & right, holes & down[q]];
                     let (sel, any) = ring_pick::<4>(cand, &beats[(j * fw + q) * LOCAL_PAIRS..][..6]);
                     // Which neighbour, as two bit planes.
                     let (p0, p1) = (sel[1] | sel[3], sel[2] | sel[3]);
