@@ -4,7 +4,10 @@
 //! (sky, sun, floor) at the policy's budget, one view for SV and two for the
 //! MV policies, as in the paper's evaluation. `cargo bench -p gleam-core
 //! --bench compose` prints each time; docs/results.md quotes the ratios.
-//! Pass a filter to run a subset, e.g. `-- compose/fast/SV`. The group
+//! Pass a filter to run a subset, e.g. `-- compose/fast/SV`. `fast` is one
+//! thread (the default); `fast-planned` the thread count that
+//! `plan::plan_threads` measured fastest for that workload here (printed
+//! with its medians before the group runs). The group
 //! `sampling` times sampling an 8-bit view with and without the halo
 //! recovery of its clipped pixels, and an HDR view in the stratified and
 //! the merged order. The group `bound` times the bound rule on views of
@@ -13,8 +16,9 @@
 use criterion::measurement::WallTime;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
 use gleam_core::capture::{capture, CaptureOptions};
-use gleam_core::clock::NoClock;
+use gleam_core::clock::{Clock, NoClock};
 use gleam_core::compose::fast::FastComposer;
+use gleam_core::compose::plan::plan_threads;
 use gleam_core::compose::reference::{NearestFill, ReferenceComposer};
 use gleam_core::compose::{Blend, ComposeParams, Composer, ComposerKind, Composition, FillMode};
 use gleam_core::glam::{DVec3, Vec3};
@@ -23,6 +27,16 @@ use gleam_core::sampling::{sample_view, Sample};
 use gleam_core::sphere::EquirectMap;
 use gleam_core::view::ViewMeta;
 use std::hint::black_box;
+use std::time::Instant;
+
+/// Wall-clock time for the thread plan.
+struct WallClock(Instant);
+
+impl Clock for WallClock {
+    fn now_s(&mut self) -> f64 {
+        self.0.elapsed().as_secs_f64()
+    }
+}
 
 fn room() -> EquirectMap {
     let sun = Vec3::new(0.4, 0.7, -0.6).normalize();
@@ -74,6 +88,17 @@ fn bench(c: &mut Criterion) {
         for kind in [ComposerKind::Fast, ComposerKind::Reference] {
             let id = format!("{}/{name}/{}smp/{}px", kind.name(), samples.len(), policy.face_res);
             time_compose(&mut group, id, &mut *kind.build(), &samples, &params);
+            if kind == ComposerKind::Fast {
+                // The fast composer on the thread count planned for this
+                // workload on this machine (`plan::plan_threads`, timed
+                // with a wall clock: a bench is a driver).
+                let max = std::thread::available_parallelism().map_or(1, |n| n.get()).min(4);
+                let plan = plan_threads(&samples, &params, max, 15, &mut WallClock(Instant::now())).expect("plan");
+                let medians: Vec<String> = plan.median_ms.iter().map(|m| format!("{m:.3}")).collect();
+                eprintln!("plan for {name}: {} thread(s); median ms with 1..{max} threads: {}", plan.threads, medians.join(", "));
+                let id = format!("fast-planned/{name}/{}smp/{}px", samples.len(), policy.face_res);
+                time_compose(&mut group, id, &mut FastComposer::with_threads(plan.threads), &samples, &params);
+            }
         }
     }
     group.finish();

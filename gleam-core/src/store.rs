@@ -19,6 +19,7 @@
 //!   more reliable sample counts more.
 
 use crate::sampling::{Sample, SourceId};
+use glam::Vec3;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -97,14 +98,19 @@ pub enum InsertError {
 /// non-negative radiance, positive finite reliability and footprint.
 #[must_use]
 pub fn sample_is_valid(s: &Sample) -> bool {
-    s.dir.is_finite()
-        && (s.dir.length_squared() - 1.0).abs() < 2e-3
-        && s.radiance.is_finite()
-        && s.radiance.min_element() >= 0.0
-        && s.reliability.is_finite()
-        && s.reliability > 0.0
-        && s.footprint_sr.is_finite()
-        && s.footprint_sr > 0.0
+    // Every test evaluated, combined with `&` rather than `&&`: the same
+    // truth (the tests have no effects), without a branch each (composers
+    // call this for every sample of every composition).
+    let (d, r) = (s.dir, s.radiance);
+    let finite = |v: Vec3| v.x.is_finite() & v.y.is_finite() & v.z.is_finite();
+    finite(d)
+        & ((d.length_squared() - 1.0).abs() < 2e-3)
+        & finite(r)
+        & (r.min_element() >= 0.0)
+        & s.reliability.is_finite()
+        & (s.reliability > 0.0)
+        & s.footprint_sr.is_finite()
+        & (s.footprint_sr > 0.0)
 }
 
 /// Age of a batch captured at `t`, at `now_ms`; 0 for the future.

@@ -1232,12 +1232,16 @@ fn resolve_row(
 /// (one part per thread).
 pub const MAX_THREADS: usize = 16;
 
-/// Threads a [`FastComposer`] uses by default: one. On this project's
-/// machine a scoped thread costs tens of microseconds to spawn and join
-/// (`cargo bench -p gleam-core --bench compose -- thread-spawn`), twice a
-/// composition, where each part of an SV composition takes 0.1 to 0.3 ms:
-/// two threads took longer than one (`-- fast-threads`, docs/results.md).
-/// [`FastComposer::with_threads`] asks for more where threads are cheaper.
+/// Threads a [`FastComposer`] uses by default: one. A scoped thread costs
+/// tens of microseconds to spawn and join (`cargo bench -p gleam-core
+/// --bench compose -- thread-spawn`: 77 µs on one of this project's
+/// machines, 40 µs on another), twice a composition, where each part of an
+/// SV composition takes 0.1 to 0.3 ms: on the first machine two threads took
+/// longer than one, on the second less (`-- fast-threads`, docs/results.md).
+/// So one thread is the default, whose time does not depend on the machine's
+/// other cores, and [`super::plan::plan_threads`] measures whether more pay
+/// here; [`FastComposer::with_threads`] and [`FastComposer::set_threads`]
+/// take the count.
 pub const DEFAULT_THREADS: usize = 1;
 
 /// Faces smaller than this are composed in one part (a thread costs more
@@ -1259,6 +1263,12 @@ impl FastComposer {
     #[must_use]
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// Sets the threads of the next compositions (clamped as in
+    /// [`FastComposer::with_threads`]), keeping the buffers.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.clamp(1, MAX_THREADS);
     }
 
     /// Global row bounds of the splat's parts (the first 0, the last `6 res`):

@@ -25,6 +25,9 @@
 //!   [`FillMode`]), or by the reference's rule exactly through buckets of
 //!   samples ([`FillMode::Exact`], `nearest`).
 //!
+//! How many threads make [`fast::FastComposer`] fastest on a machine is
+//! measured, not assumed: [`plan::plan_threads`].
+//!
 //! Either averages radiance ([`Blend::Linear`], the paper's) or log radiance
 //! with the energy restored per block ([`Blend::Log`], [`blend`]).
 //!
@@ -36,6 +39,7 @@ pub mod blend;
 pub mod bound;
 pub mod fast;
 mod nearest;
+pub mod plan;
 pub mod reference;
 
 use crate::clock::{Clock, StageTimes};
