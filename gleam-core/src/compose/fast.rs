@@ -571,20 +571,21 @@ fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, 
     // Columns ix - 2 ..= ix + 1 in `dx4`, ix + 2 in `dx5`.
     let dx4 = (Vec4::new(-1.5, -0.5, 0.5, 1.5) - Vec4::splat(fx)).abs();
     let dx5 = (2.5 - fx).abs();
-    // Columns on the face, as a mask of the five.
-    let mut on_face = 0u32;
-    for n in 0..5 {
-        let i = ix - 2 + n;
-        on_face |= u32::from(i >= 0 && i < res_i) << n;
-    }
-    if on_face == 0 {
+    // Columns on the face, as a mask of the five: `ix - 2 + n` in
+    // `[0, res)` for `lo <= n < hi`.
+    let lo = (2 - ix).clamp(0, 5);
+    let hi = (res_i + 2 - ix).clamp(0, 5);
+    if hi <= lo {
         return;
     }
-    for dj in -2..=2 {
+    let on_face = ((1u32 << hi) - 1) & !((1u32 << lo) - 1);
+    // Only the sample's own texel (column `n = 2` of row `dj = 0`) can be
+    // an exact hit: every other lies at least half a texel away. Its
+    // distance, as the row's vector computes it (`dx4[2] + dy` at `dj = 0`).
+    let own_hit = (0.5 - fx).abs() + (0.5 - fy).abs() < EXACT_HIT;
+    // Rows `iy + dj` on the face.
+    for dj in (-2).max(-iy)..=2.min(res_i - 1 - iy) {
         let j = iy + dj;
-        if j < 0 || j >= res_i {
-            continue;
-        }
         let dy = (dj as f32 + 0.5 - fy).abs();
         if dy > radius {
             continue;
@@ -598,20 +599,30 @@ fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, 
         let row = base + j as usize * res;
         let first = m.trailing_zeros();
         sink.touch_run(own, j as usize, (ix - 2 + first as i32) as usize, u64::from(m >> first));
-        let near = (d4.cmplt(Vec4::splat(EXACT_HIT)).bitmask() | (u32::from(d5 < EXACT_HIT) << 4)) & m;
         let w4 = (Vec4::splat(r) / d4).to_array();
         let w = [w4[0], w4[1], w4[2], w4[3], r / d5];
-        let mut bits = m;
-        while bits != 0 {
-            let n = bits.trailing_zeros();
-            bits &= bits - 1;
-            let i = (ix - 2 + n as i32) as usize;
-            if near & (1 << n) != 0 {
-                sink.exact((row + i) as u32, r * sign as f32, s.radiance);
-            } else {
-                sink.add(own, j as usize, i, row + i, u * f64::from(w[n as usize]));
-            }
+        let near = if dj == 0 && own_hit { m & 1 << 2 } else { 0 };
+        let mut bits = m & !near;
+        if near != 0 {
+            // In column order: the columns before the hit, the hit, the rest.
+            let before = bits & (near - 1);
+            for_lanes(before, |n| {
+                sink.add(own, j as usize, (ix - 2 + n) as usize, row + (ix - 2 + n) as usize, u * f64::from(w[n as usize]))
+            });
+            sink.exact((row + ix as usize) as u32, r * sign as f32, s.radiance);
+            bits &= !before;
         }
+        for_lanes(bits, |n| sink.add(own, j as usize, (ix - 2 + n) as usize, row + (ix - 2 + n) as usize, u * f64::from(w[n as usize])));
+    }
+}
+
+/// Calls `f(n)` for each set bit `n` of `bits`, lowest first.
+#[inline(always)]
+fn for_lanes(mut bits: u32, mut f: impl FnMut(i32)) {
+    while bits != 0 {
+        let n = bits.trailing_zeros() as i32;
+        bits &= bits - 1;
+        f(n);
     }
 }
 
@@ -1123,6 +1134,7 @@ impl<'a> Emitter<'a> {
         let seed: &mut [Vec4; 32] = chunk_mut(l1.seed, at0)?;
         let value: &mut [Vec4; 32] = chunk_mut(l1.value, at0)?;
         let mut hit = 0u64;
+        let mut covered = self.covered;
         while m != 0 {
             let t = m.trailing_zeros() as usize & 63;
             m &= m - 1;
@@ -1132,11 +1144,12 @@ impl<'a> Emitter<'a> {
                 let v = (a.truncate() * (1.0 / a.w)).as_vec3();
                 texels[t] = v;
                 reached[t] = true;
-                self.covered += f64::from(solid_angle[t]);
+                covered += f64::from(solid_angle[t]);
                 let p = t >> 1;
                 take_if_nearer(parent_score[t], &mut best[p], &mut seed[p], &mut value[p], dirs[t].extend(0.0), v.extend(0.0));
             }
         }
+        self.covered = covered;
         Some(hit)
     }
 
@@ -1434,11 +1447,10 @@ fn dot4(d: Vec4, s: Vec4) -> f32 {
 /// order, the same as `dot4(d, s[n])` bit for bit.
 #[inline(always)]
 fn dot4x4(d: Vec4, s: [Vec4; 4]) -> Vec4 {
-    let lane = |c: fn(&Vec4) -> f32| Vec4::new(c(&s[0]), c(&s[1]), c(&s[2]), c(&s[3]));
-    Vec4::splat(d.x) * lane(|v| v.x)
-        + Vec4::splat(d.y) * lane(|v| v.y)
-        + Vec4::splat(d.z) * lane(|v| v.z)
-        + Vec4::splat(d.w) * lane(|v| v.w)
+    // The seeds' x, y, z and w as four lanes each: a 4x4 transpose (eight
+    // shuffles), not sixteen lane inserts.
+    let t = glam::Mat4::from_cols(s[0], s[1], s[2], s[3]).transpose();
+    Vec4::splat(d.x) * t.x_axis + Vec4::splat(d.y) * t.y_axis + Vec4::splat(d.z) * t.z_axis + Vec4::splat(d.w) * t.w_axis
 }
 
 /// Of the four seeds `seed` (values `value`), the one nearest to `d`
@@ -1715,15 +1727,18 @@ impl FastComposer {
                     let right = (b >> 1) | if q + 1 < fw { (row[q + 1] & valid(q + 1)) << 63 } else { 0 };
                     let cand = [holes & up[q], holes & left, holes & right, holes & down[q]];
                     let (sel, any) = ring_pick::<4>(cand, &beats[(j * fw + q) * LOCAL_PAIRS..][..6]);
-                    // Which neighbour, as two bit planes.
+                    // Which neighbour, as two bit planes (code `p0 | p1 << 1`),
+                    // then the holes of each code in turn: the sources are
+                    // reached texels, so the order of the copies is free.
                     let (p0, p1) = (sel[1] | sel[3], sel[2] | sel[3]);
-                    let mut near = any;
-                    while near != 0 {
-                        let t = near.trailing_zeros();
-                        near &= near - 1;
-                        let code = ((p0 >> t) & 1) | ((p1 >> t) & 1) << 1;
-                        let k = row0 + q * 64 + t as usize;
-                        texels[k] = texels[k.wrapping_add_signed(offsets[code as usize & 3])];
+                    let codes = [any & !p0 & !p1, any & p0 & !p1, any & !p0 & p1, any & p0 & p1];
+                    for (&m, &off) in codes.iter().zip(&offsets) {
+                        let mut m = m;
+                        while m != 0 {
+                            let k = row0 + q * 64 + m.trailing_zeros() as usize;
+                            m &= m - 1;
+                            texels[k] = texels[k.wrapping_add_signed(off)];
+                        }
                     }
                     copy_parents(&mut texels[row0..row0 + res], q, holes & !any, prow);
                 }
