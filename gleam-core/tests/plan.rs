@@ -82,6 +82,10 @@ fn the_plan_takes_the_count_the_clock_says_is_fastest() {
 fn a_plan_without_times_or_work_is_an_error() {
     let s = workload();
     assert_eq!(plan_threads(&s, &params(), 2, 3, &mut NoClock), Err(PlanError::Clock));
+    // A clock too coarse to time one count is no plan either (not a win
+    // for that count).
+    let mut coarse = Script { ms: vec![vec![1.0, 0.0], vec![1.0, 0.0], vec![1.0, 0.0]], reads: 0, now: 0.0 };
+    assert_eq!(plan_threads(&s, &params(), 2, 3, &mut coarse), Err(PlanError::Clock));
     assert_eq!(plan_threads(&s, &params(), 2, 0, &mut NoClock), Err(PlanError::Empty { rounds: 0, max_threads: 2 }));
     assert_eq!(plan_threads(&s, &params(), 0, 3, &mut NoClock), Err(PlanError::Empty { rounds: 3, max_threads: 0 }));
     assert_eq!(plan_threads(&[], &params(), 2, 3, &mut NoClock), Err(PlanError::Compose(ComposeError::NoSamples)));

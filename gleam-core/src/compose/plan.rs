@@ -46,9 +46,9 @@ pub enum PlanError {
     /// of range).
     #[error("the planning workload does not compose: {0}")]
     Compose(#[from] ComposeError),
-    /// The clock never advanced over a composition (a [`NoClock`], or one
-    /// too coarse to time it): there is nothing to compare.
-    #[error("the clock did not advance over any composition: no times to compare")]
+    /// The clock did not advance over the bursts of some thread count (a
+    /// [`NoClock`], or one too coarse to time them): nothing to compare.
+    #[error("the clock did not advance over the compositions of some thread count: no times to compare")]
     Clock,
     /// Zero rounds or zero threads were asked for.
     #[error("a plan needs at least one round and one thread (asked for {rounds} rounds, {max_threads} threads)")]
@@ -106,7 +106,7 @@ pub fn plan_threads(
         }
     }
     let median_ms: Vec<f64> = times.iter_mut().map(|t| median(t)).collect();
-    if median_ms.iter().all(|&m| m <= 0.0) {
+    if median_ms.iter().any(|&m| m.is_nan() || m <= 0.0) {
         return Err(PlanError::Clock);
     }
     Ok(ThreadPlan { threads: choose(&median_ms), median_ms, rounds })
