@@ -601,18 +601,20 @@ fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, 
         sink.touch_run(own, j as usize, (ix - 2 + first as i32) as usize, u64::from(m >> first));
         let w4 = (Vec4::splat(r) / d4).to_array();
         let w = [w4[0], w4[1], w4[2], w4[3], r / d5];
+        let add = |sink: &mut S, n: i32| {
+            let i = (ix - 2 + n) as usize;
+            sink.add(own, j as usize, i, row + i, u * f64::from(w[n as usize]));
+        };
         let near = if dj == 0 && own_hit { m & 1 << 2 } else { 0 };
         let mut bits = m & !near;
         if near != 0 {
             // In column order: the columns before the hit, the hit, the rest.
             let before = bits & (near - 1);
-            for_lanes(before, |n| {
-                sink.add(own, j as usize, (ix - 2 + n) as usize, row + (ix - 2 + n) as usize, u * f64::from(w[n as usize]))
-            });
+            for_lanes(before, |n| add(sink, n));
             sink.exact((row + ix as usize) as u32, r * sign as f32, s.radiance);
             bits &= !before;
         }
-        for_lanes(bits, |n| sink.add(own, j as usize, (ix - 2 + n) as usize, row + (ix - 2 + n) as usize, u * f64::from(w[n as usize])));
+        for_lanes(bits, |n| add(sink, n));
     }
 }
 
