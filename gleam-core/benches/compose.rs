@@ -104,14 +104,15 @@ fn bench(c: &mut Criterion) {
     group.finish();
 
     // The fast composer's fills, same samples, same run: the pyramid (the
-    // default), the local search of the nearest reached texels and the
-    // exact nearest-sample fill.
+    // default), the local search of the nearest reached texels, the exact
+    // nearest-sample fill and the pyramid with the geometric pass
+    // (`unwrap`'s default for still views).
     let mut local = c.benchmark_group("fast-fill");
     local.sample_size(20);
     for name in ["SV", "MV5"] {
         let policy = Policy::preset(name).expect("preset");
         let samples = samples_for(&policy, &env);
-        for fill in [FillMode::Pyramid, FillMode::Local, FillMode::Exact] {
+        for fill in [FillMode::Pyramid, FillMode::Local, FillMode::Exact, FillMode::Geometric] {
             let params = ComposeParams { fill, ..policy.compose_params() };
             time_compose(&mut local, format!("{name}/{fill:?}"), &mut *ComposerKind::Fast.build(), &samples, &params);
         }

@@ -418,7 +418,13 @@ fn incremental_composition_matches_composing_from_scratch() {
     // Batches from 5 sources at 30 Hz into a store with a 200 ms age and a
     // capacity that evicts (and shortens) batches; after each step the
     // incremental composition must equal a fresh one of the live samples.
-    for (fill, blend) in [(FillMode::Pyramid, Blend::Linear), (FillMode::Exact, Blend::Linear), (FillMode::Pyramid, Blend::Log)] {
+    for (fill, blend) in [
+        (FillMode::Pyramid, Blend::Linear),
+        (FillMode::Exact, Blend::Linear),
+        (FillMode::Pyramid, Blend::Log),
+        (FillMode::Geometric, Blend::Linear),
+        (FillMode::Geometric, Blend::Log),
+    ] {
         let mut rng = Rng::new(7);
         let params = ComposeParams { face_res: 16, radius: 2.0, sharpness: 2.0, fill, blend };
         let mut store = SampleStore::new(StoreConfig { max_age_ms: 200, capacity: 2500 });
@@ -503,7 +509,7 @@ fn fast_output_does_not_depend_on_threads() {
                 s.push(Sample { reliability: 0.5, ..sample(d, Vec3::new(3.0, 2.0, 1.0)) });
             }
         }
-        for fill in [FillMode::Pyramid, FillMode::Local, FillMode::Exact] {
+        for fill in [FillMode::Pyramid, FillMode::Local, FillMode::Exact, FillMode::Geometric] {
             let p = ComposeParams { face_res: res, radius, sharpness: 2.0, fill, blend: Blend::Linear };
             let one = FastComposer::with_threads(1).compose(&s, &p, &mut NoClock).expect("compose");
             for threads in 2..=5 {

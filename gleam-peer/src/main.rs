@@ -39,6 +39,7 @@ enum FillArg {
     Pyramid,
     Local,
     Exact,
+    Geometric,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -88,10 +89,12 @@ struct PolicyArgs {
     /// Composer.
     #[arg(long, value_enum, default_value = "fast")]
     composer: ComposerArg,
-    /// How the fast composer fills the texels no sample reached: pyramid (the default and fastest: the nearest
+    /// How the fast composer fills the texels no sample reached: pyramid (the fastest and the presets': the nearest
     /// reached neighbour, else a pyramid of nearest seeds), local (a search of the nearest reached texels within
-    /// two first: slower, no more accurate on average) or exact (the reference's nearest-sample value exactly,
-    /// slower still; docs/results.md).
+    /// two first: slower, no more accurate on average), exact (the reference's nearest-sample value exactly,
+    /// slower still) or geometric (the pyramid, then each hole the geometric mean of the reached texels round it
+    /// where darker, its light kept in the brighter of them: lower log error, the same energy; the default of
+    /// unwrap and demo, whose views are still; docs/results.md).
     #[arg(long, value_enum)]
     fill: Option<FillArg>,
     /// How the samples reaching a texel are averaged: linear (the paper's) or log (log radiance, each block's
@@ -142,12 +145,14 @@ impl PolicyArgs {
 
     /// The policy asked for; `still` (unwrap, demo: one estimate from still
     /// views) takes `unwrap::STILL_VIEWS_ORDER` unless `--order` is given,
+    /// `unwrap::STILL_VIEWS_FILL` unless `--fill` is given,
     /// a peer's stream the preset's (stratified), and, without `--policy`
     /// and `--samples`, every ball pixel (`unwrap::STILL_VIEWS_BUDGET`).
     fn build(&self, still: bool) -> Result<(Policy, ComposerKind)> {
         let mut p = Policy::preset(self.policy.as_deref().unwrap_or("SV"))?;
         if still {
             p.order = unwrap::STILL_VIEWS_ORDER;
+            p.fill = unwrap::STILL_VIEWS_FILL;
             if self.policy.is_none() && self.samples.is_none() {
                 p.samples_per_list = unwrap::STILL_VIEWS_BUDGET;
             }
@@ -187,6 +192,7 @@ impl PolicyArgs {
                 FillArg::Pyramid => FillMode::Pyramid,
                 FillArg::Local => FillMode::Local,
                 FillArg::Exact => FillMode::Exact,
+                FillArg::Geometric => FillMode::Geometric,
             };
         }
         if let Some(v) = self.blend {

@@ -3,7 +3,7 @@
 use crate::files::{self, FileError, LoadedView};
 use crate::InstantClock;
 use gleam_core::baseline::plain_unwrap;
-use gleam_core::compose::{ComposeError, ComposerKind};
+use gleam_core::compose::{ComposeError, ComposerKind, FillMode};
 use gleam_core::estimate::{Estimate, Estimator, Quality};
 use gleam_core::light::DominantLight;
 use gleam_core::metrics::{ErrorMetrics, GroundTruth, GroundTruthError, COMPARISON_WIDTH};
@@ -26,6 +26,19 @@ use std::time::Instant;
 /// policies' default, [`SampleOrder::default`]) turns into new directions:
 /// there merging lost (the classroom's log error 0.0714 against 0.0576).
 pub const STILL_VIEWS_ORDER: SampleOrder = SampleOrder::Merged;
+
+/// The fill `unwrap` (and `demo`) take unless `--fill` is given: the
+/// pyramid, then each hole the geometric mean of the reached texels round
+/// it where that is darker, its light kept in the brighter of them
+/// ([`gleam_core::compose::geometric`]). Still views are composed once, so
+/// the pass's cost (more than the pyramid's whole composition for the SV
+/// preset) buys lower log error with the same SH error and dominant light:
+/// on the estimator issue's six maps with every ball pixel, fast's mean
+/// log error 0.1895 against 0.1929 with the pyramid alone, and the
+/// configurations worse than the plain unwrap 1 instead of 3
+/// (docs/results.md, "The geometric fill"). A peer's 30 Hz loop keeps the
+/// preset's fill.
+pub const STILL_VIEWS_FILL: FillMode = FillMode::Geometric;
 
 /// The samples a view `unwrap` (and `demo`) take when neither `--policy` nor
 /// `--samples` is given: the largest budget a policy accepts, above any
@@ -303,7 +316,7 @@ pub fn format_report(r: &UnwrapReport) -> String {
     let p = &r.policy;
     let _ = writeln!(
         s,
-        "policy: {}, age {} ms, face {} px, radius {} texels, reliability {}, order {}, clipped pixels: {}, deblur {} boxes; composer {}, blend {}",
+        "policy: {}, age {} ms, face {} px, radius {} texels, reliability {}, order {}, clipped pixels: {}, deblur {} boxes; composer {}, blend {}{}",
         if p.samples_per_list == STILL_VIEWS_BUDGET {
             "every ball pixel a sample".to_string()
         } else {
@@ -317,7 +330,8 @@ pub fn format_report(r: &UnwrapReport) -> String {
         p.clip.name(),
         p.deblur,
         r.composer,
-        p.blend.name()
+        p.blend.name(),
+        if r.composer == "fast" { format!(", fill {}", p.fill.name()) } else { String::new() }
     );
     for (k, v) in r.views.iter().enumerate() {
         let _ = writeln!(

@@ -138,6 +138,8 @@ enum FillArg {
     Local,
     /// The reference's nearest-sample fill, exactly.
     Exact,
+    /// The pyramid, then each hole the geometric mean round it where darker, its light kept in the brighter texels.
+    Geometric,
 }
 
 /// A sample order by its name (`--order`).
@@ -262,7 +264,7 @@ enum Command {
         /// Cube face resolution, texels (overrides the preset's).
         #[arg(long)]
         face_res: Option<usize>,
-        /// The fast composer's fill: pyramid (the default), local or exact.
+        /// The fast composer's fill: geometric (unwrap's, the default), pyramid (the presets'), local or exact.
         #[arg(long, value_enum)]
         fill: Option<FillArg>,
         /// How the samples reaching a texel are averaged, both composers: linear (the default) or log.
@@ -677,13 +679,14 @@ fn try_main() -> Result<()> {
             if let Some(v) = radius {
                 p.radius = v;
             }
-            if let Some(v) = fill {
-                p.fill = match v {
-                    FillArg::Pyramid => gleam_core::compose::FillMode::Pyramid,
-                    FillArg::Local => gleam_core::compose::FillMode::Local,
-                    FillArg::Exact => gleam_core::compose::FillMode::Exact,
-                };
-            }
+            // `unwrap`'s fill unless asked: these are its errors.
+            p.fill = match fill {
+                None => gleam_peer::unwrap::STILL_VIEWS_FILL,
+                Some(FillArg::Pyramid) => gleam_core::compose::FillMode::Pyramid,
+                Some(FillArg::Local) => gleam_core::compose::FillMode::Local,
+                Some(FillArg::Exact) => gleam_core::compose::FillMode::Exact,
+                Some(FillArg::Geometric) => gleam_core::compose::FillMode::Geometric,
+            };
             // `unwrap`'s order unless asked: these are its errors.
             p.order = order.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_ORDER);
             if let Some(v) = blend {

@@ -230,6 +230,9 @@ pub struct FastComposer {
     nearest: super::nearest::NearestFill,
     /// Scratch of [`Blend::Log`] (empty until it is asked for).
     log_blend: LogBlendScratch,
+    /// Scratch of [`FillMode::Geometric`]'s pass (empty until it is asked
+    /// for).
+    geometric: super::geometric::GeometricFill,
 }
 
 /// A placed sample, as the splat reads it.
@@ -272,6 +275,7 @@ impl FastComposer {
             log_blend: LogBlendScratch::default(),
             sorted: Vec::new(),
             nearest: super::nearest::NearestFill::default(),
+            geometric: super::geometric::GeometricFill::default(),
         }
     }
 }
@@ -637,10 +641,14 @@ impl Composer for FastComposer {
         out: &mut Composition,
     ) -> Result<(), ComposeError> {
         if params.blend == Blend::Log {
+            // Both passes with the base fill; the geometric pass, if asked
+            // for, on the blend (not on the log pass's values).
             let mut blend = std::mem::take(&mut self.log_blend);
-            let r = blend.compose(self, samples, params, clock, out);
+            let r = blend.compose(self, samples, &ComposeParams { fill: params.fill.base(), ..*params }, clock, out);
             self.log_blend = blend;
-            return r;
+            r?;
+            self.geometric_pass(params.fill, clock, out);
+            return Ok(());
         }
         check(samples, params)?;
         let res = params.face_res;
@@ -1365,10 +1373,23 @@ impl FastComposer {
         l2_pulled: bool,
         lap: &mut Lap<'_>,
     ) {
-        self.fill(&mut out.cubemap.texels, &out.reached, res, mode, l2_pulled);
+        self.fill(&mut out.cubemap.texels, &out.reached, res, mode.base(), l2_pulled);
+        if mode == FillMode::Geometric {
+            self.geometric.apply(out);
+        }
         let fill_ms = lap.lap_ms();
         out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
         out.times = StageTimes { splat_ms, resolve_ms, fill_ms, ..StageTimes::default() };
+    }
+
+    /// [`FillMode::Geometric`]'s pass on a finished composition (the log
+    /// blend's), its time added to the fill's; nothing for other modes.
+    fn geometric_pass(&mut self, mode: FillMode, clock: &mut dyn Clock, out: &mut Composition) {
+        if mode == FillMode::Geometric {
+            let t0 = clock.now_s();
+            self.geometric.apply(out);
+            out.times.fill_ms += (clock.now_s() - t0) * 1e3;
+        }
     }
 }
 
@@ -2129,8 +2150,9 @@ impl IncrementalComposer {
         out: &mut Composition,
     ) -> Result<(), ComposeError> {
         if params.blend == Blend::Log {
-            // Both passes incrementally, by the same batches.
-            let linear = ComposeParams { blend: Blend::Linear, ..*params };
+            // Both passes incrementally, by the same batches, with the base
+            // fill; the geometric pass, if asked for, on the blend.
+            let linear = ComposeParams { blend: Blend::Linear, fill: params.fill.base(), ..*params };
             let to_log = |s: &[Sample]| -> Vec<Sample> { s.iter().map(super::blend::log_sample).collect() };
             let mut log = self.log.take().unwrap_or_else(|| {
                 // From the batches held so far (none unless the blend changed).
@@ -2144,6 +2166,7 @@ impl IncrementalComposer {
             linear_result?;
             log_result?;
             self.log_blend.finish(clock, out);
+            self.inner.geometric_pass(params.fill, clock, out);
             return Ok(());
         }
         // A log pass left from an earlier log blend would miss this delta.

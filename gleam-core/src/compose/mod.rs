@@ -23,7 +23,9 @@
 //!   texels by a pyramid of nearest seeds (pulled up, pushed down; at the
 //!   finest level a hole beside reached texels takes the nearest of them:
 //!   [`FillMode`]), or by the reference's rule exactly through buckets of
-//!   samples ([`FillMode::Exact`], `nearest`).
+//!   samples ([`FillMode::Exact`], `nearest`), and optionally a pass that
+//!   gives each hole the geometric mean round it, its light kept in the
+//!   brighter texels ([`FillMode::Geometric`], [`geometric`]).
 //!
 //! How many threads make [`fast::FastComposer`] fastest on a machine is
 //! measured, not assumed: [`plan::plan_threads`].
@@ -38,6 +40,7 @@
 pub mod blend;
 pub mod bound;
 pub mod fast;
+pub mod geometric;
 mod nearest;
 pub mod plan;
 pub mod reference;
@@ -142,6 +145,36 @@ pub enum FillMode {
     /// bounds instead of a search per texel: the reference's accuracy, and
     /// slower than `Pyramid` (docs/results.md).
     Exact,
+    /// As `Pyramid`, then each empty texel takes the geometric mean of the
+    /// reached texels round it where that is darker, and the light it gives
+    /// up goes to the brighter of them ([`geometric`]): the energy of
+    /// `Pyramid`, lower log error, and slower (a window of texels a hole).
+    /// `unwrap`'s default for still views (docs/results.md).
+    Geometric,
+}
+
+impl FillMode {
+    /// The fill the composer runs first: [`FillMode::Pyramid`] for
+    /// [`FillMode::Geometric`] (whose pass then runs on its output), else
+    /// the mode itself.
+    #[must_use]
+    pub fn base(self) -> FillMode {
+        match self {
+            FillMode::Geometric => FillMode::Pyramid,
+            m => m,
+        }
+    }
+
+    /// Its command-line name.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            FillMode::Pyramid => "pyramid",
+            FillMode::Local => "local",
+            FillMode::Exact => "exact",
+            FillMode::Geometric => "geometric",
+        }
+    }
 }
 
 /// The weight factor of a sample for its sharpness:
