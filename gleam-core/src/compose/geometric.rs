@@ -79,11 +79,10 @@ struct Hole {
     h: usize,
     /// `v`: its value if it gives all it offers.
     v: Vec3,
-    /// Energy it offers, per channel (`Omega_h (u_h - v)`, 0 where nothing
-    /// round it is brighter).
-    offer: DVec3,
-    /// `sum_W a`, per channel.
-    total: DVec3,
+    /// Per channel, the energy it offers over `sum_W a`
+    /// (`Omega_h (u_h - v) / sum_W a`; 0 where nothing round it is
+    /// brighter): texel `w` is offered `rate a_w`.
+    rate: DVec3,
 }
 
 /// Scratch of the geometric fill, kept by a composer between compositions.
@@ -142,78 +141,62 @@ impl GeometricFill {
         self.logs.clear();
         self.logs.extend(self.before.iter().zip(reached).map(|(&u, &r)| if r { to_log(u) } else { Vec3::ZERO }));
         let (before, logs, omega) = (&self.before, &self.logs, &self.solid_angle);
-        let share = |w: usize, v: f32, c: usize| omega[w % per_face] * (f64::from(before[w][c]) - f64::from(v)).max(0.0);
+        // a_w for a hole of value v, all three channels.
+        let share = |w: usize, v: DVec3| (before[w].as_dvec3() - v).max(DVec3::ZERO) * omega[w % per_face];
+        // The texels of the window round texel k (reached ones only).
+        let window = |k: usize| window(reached, k / per_face * per_face, res, k % res, k % per_face / res);
 
         // The holes' offers, and each texel's bound.
         self.holes.clear();
         self.bound.clear();
         self.bound.resize(n, Vec3::ZERO);
-        for face in 0..6 {
-            let base = face * per_face;
-            for j in 0..res {
-                for i in 0..res {
-                    let k = base + j * res + i;
-                    if reached[k] {
-                        self.bound[k] = window(reached, base, res, i, j).fold(Vec3::ZERO, |m, w| m.max(before[w]));
-                        continue;
-                    }
-                    let (mut sum, mut count) = (DVec3::ZERO, 0u32);
-                    for w in window(reached, base, res, i, j) {
-                        sum += logs[w].as_dvec3();
-                        count += 1;
-                    }
-                    if count == 0 {
-                        continue;
-                    }
-                    let u = before[k];
-                    let v = from_log((sum / f64::from(count)).as_vec3()).min(u);
-                    let (mut offer, mut total) = (DVec3::ZERO, DVec3::ZERO);
-                    for c in 0..3 {
-                        total[c] = window(reached, base, res, i, j).map(|w| share(w, v[c], c)).sum();
-                        if total[c] > 0.0 {
-                            offer[c] = omega[j * res + i] * (f64::from(u[c]) - f64::from(v[c]));
-                        }
-                    }
-                    if offer != DVec3::ZERO {
-                        self.holes.push(Hole { h: k, v, offer, total });
-                    }
-                }
+        for k in 0..n {
+            if reached[k] {
+                self.bound[k] = window(k).fold(Vec3::ZERO, |m, w| m.max(before[w]));
+                continue;
+            }
+            let (mut sum, mut count) = (DVec3::ZERO, 0u32);
+            for w in window(k) {
+                sum += logs[w].as_dvec3();
+                count += 1;
+            }
+            if count == 0 {
+                continue;
+            }
+            let u = before[k];
+            let v = from_log((sum / f64::from(count)).as_vec3()).min(u);
+            let vd = v.as_dvec3();
+            let total = window(k).fold(DVec3::ZERO, |t, w| t + share(w, vd));
+            let offer = (u.as_dvec3() - vd) * omega[k % per_face];
+            let rate = DVec3::select(total.cmpgt(DVec3::ZERO), offer / total, DVec3::ZERO);
+            if rate.cmpgt(DVec3::ZERO).any() {
+                self.holes.push(Hole { h: k, v, rate });
             }
         }
         // What each texel is offered, then the part of it that it takes.
         self.offered.clear();
         self.offered.resize(n, DVec3::ZERO);
         for hole in &self.holes {
-            let (base, j, i) = (hole.h / per_face * per_face, hole.h % per_face / res, hole.h % res);
-            for w in window(reached, base, res, i, j) {
-                for c in 0..3 {
-                    if hole.offer[c] > 0.0 {
-                        self.offered[w][c] += hole.offer[c] * share(w, hole.v[c], c) / hole.total[c];
-                    }
-                }
+            let vd = hole.v.as_dvec3();
+            for w in window(hole.h) {
+                self.offered[w] += hole.rate * share(w, vd);
             }
         }
         for (w, o) in self.offered.iter_mut().enumerate() {
-            for c in 0..3 {
-                let room = omega[w % per_face] * (f64::from(self.bound[w][c]) - f64::from(before[w][c]));
-                o[c] = if o[c] > room { (room / o[c]).max(0.0) } else { 1.0 };
-            }
+            let room = (self.bound[w].as_dvec3() - before[w].as_dvec3()) * omega[w % per_face];
+            *o = DVec3::select(o.cmpgt(room), (room / *o).max(DVec3::ZERO), DVec3::ONE);
         }
         // The offers as taken: each hole keeps what it could not give.
         self.gain.clear();
         self.gain.resize(n, DVec3::ZERO);
         let texels = &mut out.cubemap.texels;
         for hole in &self.holes {
-            let (base, j, i) = (hole.h / per_face * per_face, hole.h % per_face / res, hole.h % res);
+            let vd = hole.v.as_dvec3();
             let mut given = DVec3::ZERO;
-            for w in window(reached, base, res, i, j) {
-                for c in 0..3 {
-                    if hole.offer[c] > 0.0 {
-                        let x = hole.offer[c] * share(w, hole.v[c], c) / hole.total[c] * self.offered[w][c];
-                        self.gain[w][c] += x;
-                        given[c] += x;
-                    }
-                }
+            for w in window(hole.h) {
+                let x = hole.rate * share(w, vd) * self.offered[w];
+                self.gain[w] += x;
+                given += x;
             }
             let u = before[hole.h].as_dvec3();
             texels[hole.h] = (u - given / omega[hole.h % per_face]).max(DVec3::ZERO).as_vec3();
