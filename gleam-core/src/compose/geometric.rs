@@ -99,7 +99,8 @@ pub struct GeometricFill {
     /// `ln(1 + u / eps)` of every reached texel (holes: unused), so that
     /// each is taken once, not once a window.
     logs: Vec<Vec3>,
-    /// Per texel, its bound `m` ([`REACH`] round it, reached texels only).
+    /// Per texel offered light, its bound `m` ([`REACH`] round it; 0 for
+    /// the others).
     bound: Vec<Vec3>,
     /// The holes that offer light.
     holes: Vec<Hole>,
@@ -146,13 +147,10 @@ impl GeometricFill {
         // The texels of the window round texel k (reached ones only).
         let window = |k: usize| window(reached, k / per_face * per_face, res, k % res, k % per_face / res);
 
-        // The holes' offers, and each texel's bound.
+        // The holes' offers.
         self.holes.clear();
-        self.bound.clear();
-        self.bound.resize(n, Vec3::ZERO);
         for k in 0..n {
             if reached[k] {
-                self.bound[k] = window(k).fold(Vec3::ZERO, |m, w| m.max(before[w]));
                 continue;
             }
             let (mut sum, mut count) = (DVec3::ZERO, 0u32);
@@ -182,7 +180,15 @@ impl GeometricFill {
                 self.offered[w] += hole.rate * share(w, vd);
             }
         }
+        // The bound of each texel offered anything (only those: a dense map
+        // has few holes and many reached texels).
+        self.bound.clear();
+        self.bound.resize(n, Vec3::ZERO);
         for (w, o) in self.offered.iter_mut().enumerate() {
+            if *o == DVec3::ZERO {
+                continue;
+            }
+            self.bound[w] = window(w).fold(Vec3::ZERO, |m, x| m.max(before[x]));
             let room = (self.bound[w].as_dvec3() - before[w].as_dvec3()) * omega[w % per_face];
             *o = DVec3::select(o.cmpgt(room), (room / *o).max(DVec3::ZERO), DVec3::ONE);
         }
