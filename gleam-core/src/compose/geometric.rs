@@ -55,11 +55,12 @@
 //! reach).
 //!
 //! Measured (docs/results.md, "The geometric fill"): with every ball pixel
-//! of the shared maps it lowers fast's log error in nearly every
-//! configuration and leaves the SH error as the nearest fill's. It costs
-//! about `(2 REACH + 1)²` reads and a few products a hole, more than the
-//! pyramid fill's whole composition for the SV preset, so it is `unwrap`'s
-//! default for still views (composed once), not the presets'.
+//! of the six shared maps it lowered fast's log error in 41 of 48
+//! configurations (mean 0.1929 to 0.1895) and moved the SH error by at most
+//! 0.0003. It costs about `(2 REACH + 1)²` reads and a few products a hole,
+//! four times over: 58 times the pyramid fill's whole composition for the
+//! SV preset, so it is `unwrap`'s default for still views (composed once),
+//! not the presets'.
 
 use super::blend::{from_log, to_log};
 use super::Composition;
