@@ -299,3 +299,25 @@ fn the_fast_composer_runs_the_pass_on_its_pyramid_fill() {
         );
     }
 }
+
+#[test]
+fn extreme_values_stay_finite_and_keep_their_energy() {
+    // Zeros, denormal-scale values, the readers' cap (1e12) and values near
+    // f32::MAX (a log blend's clamp) side by side.
+    let res = 10;
+    let values = [0.0, 1e-30, 1e-6, 0.18, 1e12, 3e38];
+    let mut rng = Rng::new(9);
+    let n = 6 * res * res;
+    let reached: Vec<bool> = (0..n).map(|_| rng.uniform() < 0.5).collect();
+    let texels: Vec<Vec3> = (0..n)
+        .map(|_| Vec3::new(values[rng.next_u64() as usize % 6], values[rng.next_u64() as usize % 6], values[rng.next_u64() as usize % 6]))
+        .collect();
+    let mut c = Composition::empty();
+    c.cubemap = Cubemap { res, texels };
+    c.reached = reached;
+    let e0 = energy(&c);
+    GeometricFill::default().apply(&mut c);
+    assert!(c.cubemap.texels.iter().all(|t| t.is_finite() && t.min_element() >= 0.0), "a value left the finite non-negative range");
+    let e1 = energy(&c);
+    assert!(((e1 - e0) / e0).abs().max_element() < 1e-5, "energy {e0} became {e1}");
+}
