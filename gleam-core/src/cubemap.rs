@@ -196,6 +196,14 @@ impl CubeGeometry {
     }
 }
 
+/// [`texel_solid_angle`] of every texel of one face of `res` texels, row by
+/// row (index `j res + i`), in f64: the table the energy sums of the log
+/// blend and the geometric fill weigh texels by.
+#[must_use]
+pub fn face_solid_angles(res: usize) -> Vec<f64> {
+    (0..res * res).map(|k| texel_solid_angle(k % res, k / res, res)).collect()
+}
+
 /// Face coordinates of the centre of texel `(i, j)`.
 #[must_use]
 pub fn texel_centre_coords(i: usize, j: usize, res: usize) -> (f32, f32) {

@@ -30,7 +30,7 @@
 
 use super::{Blend, ComposeError, ComposeParams, Composer, Composition};
 use crate::clock::Clock;
-use crate::cubemap::texel_solid_angle;
+use crate::cubemap::face_solid_angles;
 use crate::sampling::Sample;
 use glam::{DVec3, Vec3};
 
@@ -143,7 +143,7 @@ impl LogBlendScratch {
     /// blend of `self.log_out` scaled to their energy, block by block.
     fn restore(&mut self, texels: &mut [Vec3], res: usize) {
         if self.solid_res != res {
-            self.solid_angle = (0..res * res).map(|k| texel_solid_angle(k % res, k / res, res)).collect();
+            self.solid_angle = face_solid_angles(res);
             self.solid_res = res;
         }
         // g = eps (exp(v) - 1), once per texel, in place.

@@ -50,9 +50,8 @@
 //! the map's energy `sum Omega u` per channel is unchanged (up to
 //! rounding); no hole gets brighter and no reached texel darker, nor above
 //! its bound `m`; every value stays finite and non-negative; a map whose
-//! reached texels are all equal is unchanged. The window stops at face edges (a hole near one has fewer
-//! texels round it, never none on a face that has reached texels within
-//! reach).
+//! reached texels are all equal is unchanged. The window stops at face
+//! edges: a hole near one has fewer texels round it.
 //!
 //! Measured (docs/results.md, "The geometric fill"): with every ball pixel
 //! of the six shared maps it lowered fast's log error in 41 of 48
@@ -64,7 +63,7 @@
 
 use super::blend::{from_log, to_log};
 use super::Composition;
-use crate::cubemap::texel_solid_angle;
+use crate::cubemap::face_solid_angles;
 use glam::{DVec3, Vec3};
 
 /// Half the side of the window round a hole (and round a texel, for its
@@ -134,7 +133,7 @@ impl GeometricFill {
             return;
         }
         if self.solid_res != res {
-            self.solid_angle = (0..per_face).map(|k| texel_solid_angle(k % res, k / res, res)).collect();
+            self.solid_angle = face_solid_angles(res);
             self.solid_res = res;
         }
         let reached = &out.reached;
