@@ -273,16 +273,18 @@ fn no_texel_is_raised_above_the_brightest_round_it() {
 }
 
 #[test]
-fn the_fast_composer_runs_the_pass_on_its_pyramid_fill() {
-    // FillMode::Geometric is the pyramid's output with the pass applied,
-    // for the linear and the log blend (the pass runs on the blend, not on
-    // its log pass).
+fn the_fast_composer_runs_the_pass_on_its_exact_fill() {
+    // FillMode::Geometric is the exact fill's output (the reference's
+    // nearest sample in every hole, tested in compose.rs) with the pass
+    // applied, for the linear and the log blend (the pass runs on the
+    // blend, not on its log pass).
     let dirs = fibonacci_sphere(700);
     let s: Vec<Sample> = dirs.iter().enumerate().map(|(k, &d)| sample(d, Vec3::splat(0.05 + (k % 17) as f32 * (k % 5) as f32))).collect();
     for blend in [Blend::Linear, Blend::Log] {
         let p = ComposeParams { face_res: 32, radius: 1.0, sharpness: 2.0, fill: FillMode::Geometric, blend };
         let geo = FastComposer::default().compose(&s, &p, &mut NoClock).expect("compose");
-        let mut want = FastComposer::default().compose(&s, &ComposeParams { fill: FillMode::Pyramid, ..p }, &mut NoClock).expect("compose");
+        assert_eq!(FillMode::Geometric.base(), FillMode::Exact);
+        let mut want = FastComposer::default().compose(&s, &ComposeParams { fill: FillMode::Exact, ..p }, &mut NoClock).expect("compose");
         let holes = want.reached.iter().filter(|r| !**r).count();
         assert!(holes > 1000, "{blend:?}: the samples leave holes ({holes})");
         GeometricFill::default().apply(&mut want);
@@ -291,7 +293,7 @@ fn the_fast_composer_runs_the_pass_on_its_pyramid_fill() {
         assert_ne!(
             want.cubemap.texels,
             FastComposer::default()
-                .compose(&s, &ComposeParams { fill: FillMode::Pyramid, ..p }, &mut NoClock)
+                .compose(&s, &ComposeParams { fill: FillMode::Exact, ..p }, &mut NoClock)
                 .expect("compose")
                 .cubemap
                 .texels,

@@ -28,16 +28,17 @@ use std::time::Instant;
 pub const STILL_VIEWS_ORDER: SampleOrder = SampleOrder::Merged;
 
 /// The fill `unwrap` (and `demo`) take unless `--fill` is given: the
-/// pyramid, then each hole the geometric mean of the reached texels round
-/// it where that is darker, its light kept in the brighter of them
-/// ([`gleam_core::compose::geometric`]). Still views are composed once, so
-/// the pass's cost (more than the pyramid's whole composition for the SV
-/// preset) buys lower log error with the same SH error and dominant light:
-/// on the estimator issue's six maps with every ball pixel, fast's mean
-/// log error 0.1895 against 0.1929 with the pyramid alone, and the
-/// configurations worse than the plain unwrap 1 instead of 3
-/// (docs/results.md, "The geometric fill"). A peer's 30 Hz loop keeps the
-/// preset's fill.
+/// reference's nearest sample in every hole (found exactly,
+/// [`FillMode::Exact`]), then each hole the geometric mean of the reached
+/// texels round it where that is darker, its light kept in the brighter of
+/// them ([`gleam_core::compose::geometric`]). Still views are composed
+/// once, so the pass's cost (more than the pyramid's whole composition for
+/// the SV preset) buys lower log error with the reference's SH error: on
+/// the estimator issue's six maps with every ball pixel, fast's mean log
+/// error with one HDR view 0.1784 against the reference's 0.1845 and the
+/// SH error the reference's (0.0133), where the pyramid fill gave 0.1849 /
+/// 0.0177 (docs/results.md, "The geometric fill on the exact fill"). A
+/// peer's 30 Hz loop keeps the preset's fill.
 pub const STILL_VIEWS_FILL: FillMode = FillMode::Geometric;
 
 /// The samples a view `unwrap` (and `demo`) take when neither `--policy` nor

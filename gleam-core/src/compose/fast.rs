@@ -1344,7 +1344,7 @@ impl FastComposer {
                 continue;
             }
             let r = s.reliability * sharpness_weight(s, res, params);
-            if params.fill == FillMode::Exact {
+            if params.fill.base() == FillMode::Exact {
                 self.nearest.srcs.push(super::nearest::Src::new(s, r));
             }
             if let Some(p) = place(s.dir, res) {
@@ -2274,7 +2274,7 @@ impl IncrementalComposer {
         let covered: f64 = inner.row_cover.iter().sum();
         let resolve_ms = lap.lap_ms();
         self.inner.nearest.srcs.clear();
-        if params.fill == FillMode::Exact {
+        if params.fill.base() == FillMode::Exact {
             // The held samples in batch order: the order the same samples
             // would be composed in from scratch.
             for s in self.held.values().flatten().filter(|s| sample_is_valid(s)) {

@@ -1,7 +1,10 @@
-//! The geometric fill ([`super::FillMode::Geometric`]): each hole takes the
+//! The geometric fill ([`super::FillMode::Geometric`]): after the exact
+//! nearest-sample fill ([`super::FillMode::Exact`]), each hole takes the
 //! geometric mean of the reached texels round it, no brighter than the
 //! nearest fill gave it, and the light it gives up goes to the brighter of
-//! those texels.
+//! those texels. (The pass itself works on any fill's output; stop 29 ran
+//! it on the pyramid's, whose energy gave a higher SH error: see
+//! docs/results.md, "The geometric fill on the exact fill".)
 //!
 //! A nearest fill copies into a hole the value of whichever sample is
 //! nearest, so where a bright sample is nearest to holes that lie among
@@ -54,12 +57,14 @@
 //! edges: a hole near one has fewer texels round it.
 //!
 //! Measured (docs/results.md, "The geometric fill"): with every ball pixel
-//! of the six shared maps it lowered fast's log error in 41 of 48
-//! configurations (mean 0.1929 to 0.1895) and moved the SH error by at most
-//! 0.0003. It costs about `(2 REACH + 1)²` reads and a few products a hole,
-//! four times over: 58 times the pyramid fill's whole composition for the
-//! SV preset, so it is `unwrap`'s default for still views (composed once),
-//! not the presets'.
+//! of the six shared maps, on the pyramid's fill, it lowered fast's log
+//! error in 41 of 48 configurations (mean 0.1929 to 0.1895) and moved the
+//! SH error by at most 0.0003; on the exact fill the mean is 0.1893 and the
+//! SH error the reference's. It costs about `(2 REACH + 1)²` reads and a
+//! few products a hole, four times over: with the exact fill before it,
+//! tens of times the pyramid fill's whole composition for the SV preset,
+//! so it is `unwrap`'s default for still views (composed once), not the
+//! presets'.
 
 use super::blend::{from_log, to_log};
 use super::Composition;

@@ -145,22 +145,25 @@ pub enum FillMode {
     /// bounds instead of a search per texel: the reference's accuracy, and
     /// slower than `Pyramid` (docs/results.md).
     Exact,
-    /// As `Pyramid`, then each empty texel takes the geometric mean of the
+    /// As `Exact`, then each empty texel takes the geometric mean of the
     /// reached texels round it where that is darker, and the light it gives
     /// up goes to the brighter of them ([`geometric`]): the energy of
-    /// `Pyramid`, lower log error, and slower (a window of texels a hole).
+    /// `Exact` (so the reference's SH error, up to the seam-aware splat),
+    /// lower log error, and the slowest (a window of texels a hole).
     /// `unwrap`'s default for still views (docs/results.md).
     Geometric,
 }
 
 impl FillMode {
-    /// The fill the composer runs first: [`FillMode::Pyramid`] for
+    /// The fill the composer runs first: [`FillMode::Exact`] for
     /// [`FillMode::Geometric`] (whose pass then runs on its output), else
-    /// the mode itself.
+    /// the mode itself. (Stop 29's pass ran on the pyramid: the nearest
+    /// sample's energy, not the pyramid's, gave the lower SH and log error
+    /// on every view count, docs/results.md.)
     #[must_use]
     pub fn base(self) -> FillMode {
         match self {
-            FillMode::Geometric => FillMode::Pyramid,
+            FillMode::Geometric => FillMode::Exact,
             m => m,
         }
     }
