@@ -68,6 +68,9 @@ pub struct Estimator {
     /// The batch-by-batch composer of [`Estimator::estimate_delta`] (the fast
     /// composer's algorithm; unused by [`Estimator::estimate`]).
     incremental: IncrementalComposer,
+    /// Which composer: [`Policy::detail_radius`] applies to the fast one
+    /// only (the reference is the paper's algorithm).
+    kind: ComposerKind,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -92,7 +95,13 @@ impl Estimator {
     /// An estimator; `policy` must be valid ([`Policy::validate`]).
     #[must_use]
     pub fn new(policy: Policy, kind: ComposerKind) -> Estimator {
-        Estimator { policy, composer: kind.build(), geometry: CubeGeometry::new(policy.face_res), incremental: IncrementalComposer::new() }
+        Estimator {
+            policy,
+            composer: kind.build(),
+            geometry: CubeGeometry::new(policy.face_res),
+            incremental: IncrementalComposer::new(),
+            kind,
+        }
     }
 
     /// The policy.
@@ -101,9 +110,16 @@ impl Estimator {
         &self.policy
     }
 
-    /// Estimates from `samples` at `now_ms`.
+    /// Estimates from `samples` at `now_ms` (with the fast composer and a
+    /// [`Policy::detail_radius`], through [`crate::compose::detail`]).
     pub fn estimate(&mut self, samples: &[Sample], now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
-        let composition = self.composer.compose(samples, &self.policy.compose_params(), clock)?;
+        let params = self.policy.compose_params();
+        let composition = match (self.policy.detail_radius, self.kind) {
+            (Some(r), ComposerKind::Fast) => {
+                crate::compose::detail::compose_detailed(self.composer.as_mut(), samples, &params, r, &self.geometry, clock)?
+            }
+            _ => self.composer.compose(samples, &params, clock)?,
+        };
         let mut per_source = BTreeMap::new();
         count_per_source(samples, &mut per_source);
         let oldest = samples.iter().map(|s| s.timestamp_ms).min().unwrap_or(i64::MAX);

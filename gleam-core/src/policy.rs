@@ -53,6 +53,14 @@ pub struct Policy {
     /// none).
     #[serde(default = "default_deblur")]
     pub deblur: f32,
+    /// The fast composer's radius where at most one source reaches a
+    /// texel, the policy's `radius` elsewhere, with the irradiance of the
+    /// composition at `radius` ([`crate::compose::detail`]); `None` (the
+    /// presets'): `radius` everywhere. `unwrap`'s still views with every
+    /// ball pixel take 1 (docs/results.md). The reference composer ignores
+    /// it.
+    #[serde(default)]
+    pub detail_radius: Option<f32>,
 }
 
 /// [`Policy::deblur`] when a policy's JSON leaves it out.
@@ -105,6 +113,7 @@ impl Policy {
             blend: Blend::default(),
             clip: ClipMode::default(),
             deblur: DEFAULT_BOXES,
+            detail_radius: None,
         }
     }
 
@@ -150,6 +159,9 @@ impl Policy {
         range(self.radius >= 1.0 && self.radius <= 64.0, "radius", self.radius, "1 to 64 texels")?;
         range(self.sharpness >= 0.0 && self.sharpness <= 8.0, "sharpness", self.sharpness, "0 to 8")?;
         range((0.0..=MAX_BOXES).contains(&self.deblur), "deblur", self.deblur, "0 to 4 pixel boxes")?;
+        if let Some(r) = self.detail_radius {
+            range((1.0..=64.0).contains(&r), "detail_radius", r, "1 to 64 texels")?;
+        }
         range((1..=100_000_000).contains(&self.capacity), "capacity", self.capacity, "1 to 100 000 000")?;
         range((1..=3_600_000).contains(&self.update_interval_ms), "update_interval_ms", self.update_interval_ms, "1 to 3 600 000")?;
         Ok(())

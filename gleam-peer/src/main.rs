@@ -76,6 +76,12 @@ struct PolicyArgs {
     /// IDW neighbourhood radius in texels.
     #[arg(long, allow_negative_numbers = true)]
     radius: Option<f32>,
+    /// The fast composer's radius where at most one view reaches a texel, in texels, with the irradiance of the
+    /// --radius composition; 0: none (the presets'). `unwrap` and `demo` take 1 with every ball pixel (unless
+    /// --policy or --samples is given): the nearest pixel where one view saw, the average where views overlap
+    /// (docs/results.md).
+    #[arg(long, allow_negative_numbers = true)]
+    detail_radius: Option<f32>,
     /// Sharpness exponent: weight samples by (texel / footprint)^S (0: the paper's weights).
     #[arg(long, allow_negative_numbers = true)]
     sharpness: Option<f32>,
@@ -92,8 +98,8 @@ struct PolicyArgs {
     /// How the fast composer fills the texels no sample reached: pyramid (the fastest and the presets': the nearest
     /// reached neighbour, else a pyramid of nearest seeds), local (a search of the nearest reached texels within
     /// two first: slower, no more accurate on average), exact (the reference's nearest-sample value exactly,
-    /// slower still) or geometric (the pyramid, then each hole the geometric mean of the reached texels round it
-    /// where darker, its light kept in the brighter of them: lower log error, the same energy; the default of
+    /// slower still) or geometric (the exact fill, then each hole the geometric mean of the reached texels round
+    /// it where darker, its light kept in the brighter of them: lower log error, the same energy; the default of
     /// unwrap and demo, whose views are still; docs/results.md).
     #[arg(long, value_enum)]
     fill: Option<FillArg>,
@@ -121,6 +127,7 @@ impl PolicyArgs {
             ("--face-res", self.face_res.is_some()),
             ("--age-ms", self.age_ms.is_some()),
             ("--radius", self.radius.is_some()),
+            ("--detail-radius", self.detail_radius.is_some()),
             ("--sharpness", self.sharpness.is_some()),
             ("--reliability", self.reliability.is_some()),
             ("--order", self.order.is_some()),
@@ -147,7 +154,8 @@ impl PolicyArgs {
     /// views) takes `unwrap::STILL_VIEWS_ORDER` unless `--order` is given,
     /// `unwrap::STILL_VIEWS_FILL` unless `--fill` is given,
     /// a peer's stream the preset's (stratified), and, without `--policy`
-    /// and `--samples`, every ball pixel (`unwrap::STILL_VIEWS_BUDGET`).
+    /// and `--samples`, every ball pixel (`unwrap::STILL_VIEWS_BUDGET`) and
+    /// the detail radius (`unwrap::STILL_VIEWS_DETAIL_RADIUS`).
     fn build(&self, still: bool) -> Result<(Policy, ComposerKind)> {
         let mut p = Policy::preset(self.policy.as_deref().unwrap_or("SV"))?;
         if still {
@@ -155,6 +163,7 @@ impl PolicyArgs {
             p.fill = unwrap::STILL_VIEWS_FILL;
             if self.policy.is_none() && self.samples.is_none() {
                 p.samples_per_list = unwrap::STILL_VIEWS_BUDGET;
+                p.detail_radius = Some(unwrap::STILL_VIEWS_DETAIL_RADIUS);
             }
         }
         if let Some(v) = self.samples {
@@ -168,6 +177,9 @@ impl PolicyArgs {
         }
         if let Some(v) = self.radius {
             p.radius = v;
+        }
+        if let Some(v) = self.detail_radius {
+            p.detail_radius = (v != 0.0).then_some(v);
         }
         if let Some(v) = self.sharpness {
             p.sharpness = v;

@@ -41,6 +41,19 @@ pub const STILL_VIEWS_ORDER: SampleOrder = SampleOrder::Merged;
 /// peer's 30 Hz loop keeps the preset's fill.
 pub const STILL_VIEWS_FILL: FillMode = FillMode::Geometric;
 
+/// The detail radius ([`gleam_core::policy::Policy::detail_radius`]) `unwrap`
+/// (and `demo`) take with every ball pixel, when neither `--policy` nor
+/// `--samples` nor `--detail-radius` is given: where one view alone reaches
+/// a texel its nearest pixel (radius 1), where views overlap the average
+/// over the policy's radius, with that average's irradiance. On the
+/// estimator issue's six maps, every pixel, it took every configuration
+/// below the plain unwrap on both log and SH error (one above on log error
+/// without it: hall with one HDR view) and lowered fast's mean log error at
+/// every view count; its SH error is higher than without it (mean with one
+/// HDR view 0.0142 against 0.0133; docs/results.md, "Detail where one view
+/// saw, the average where views overlap").
+pub const STILL_VIEWS_DETAIL_RADIUS: f32 = 1.0;
+
 /// The samples a view `unwrap` (and `demo`) take when neither `--policy` nor
 /// `--samples` is given: the largest budget a policy accepts, above any
 /// view's ball pixels, so every ball pixel is a sample (SV's other
@@ -332,7 +345,11 @@ pub fn format_report(r: &UnwrapReport) -> String {
         p.deblur,
         r.composer,
         p.blend.name(),
-        if r.composer == "fast" { format!(", fill {}", p.fill.name()) } else { String::new() }
+        match (r.composer == "fast", p.detail_radius) {
+            (true, Some(d)) => format!(", fill {}, detail radius {d} texels where one view reaches", p.fill.name()),
+            (true, None) => format!(", fill {}", p.fill.name()),
+            _ => String::new(),
+        }
     );
     for (k, v) in r.views.iter().enumerate() {
         let _ = writeln!(

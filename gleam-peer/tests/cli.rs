@@ -114,6 +114,20 @@ fn unwrap_takes_every_ball_pixel_unless_a_policy_or_a_budget_is_given() {
     assert!(sv_text.contains("policy: 4000 samples/list"), "{sv_text}");
     let (_, budget) = unwrap(&["--samples", "1000"]);
     assert_eq!(count(&budget, "emitted"), 1000);
+    // With every ball pixel, and only then, the detail radius (1 texel
+    // where one view reaches) unless --detail-radius says otherwise.
+    let detail = "detail radius 1 texels where one view reaches";
+    assert!(all_text.contains(detail), "{all_text}");
+    assert_eq!(all["policy"]["detail_radius"].as_f64(), Some(1.0), "{all_text}");
+    assert!(!sv_text.contains("detail radius"), "{sv_text}");
+    let (off_text, off) = unwrap(&["--detail-radius", "0"]);
+    assert!(!off_text.contains("detail radius"), "{off_text}");
+    assert!(off["policy"]["detail_radius"].is_null(), "{off_text}");
+    let (two_text, _) = unwrap(&["--policy", "SV", "--detail-radius", "1.5"]);
+    assert!(two_text.contains("detail radius 1.5 texels"), "{two_text}");
+    let o = run(&["unwrap", "--view", &view, "--out", out.to_str().expect("utf-8"), "--detail-radius", "0.5"]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("detail_radius"), "{}", text(&o));
 }
 
 #[test]

@@ -264,6 +264,10 @@ enum Command {
         /// Cube face resolution, texels (overrides the preset's).
         #[arg(long)]
         face_res: Option<usize>,
+        /// The fast composer's radius where at most one view reaches a texel, with the irradiance of the policy's
+        /// radius (unwrap's with every ball pixel: 1; `gleam_core::compose::detail`); 0 or absent: none.
+        #[arg(long)]
+        detail_radius: Option<f32>,
         /// The fast composer's fill: geometric (unwrap's, the default), pyramid (the presets'), local or exact.
         #[arg(long, value_enum)]
         fill: Option<FillArg>,
@@ -655,6 +659,7 @@ fn try_main() -> Result<()> {
             sharpness,
             radius,
             face_res,
+            detail_radius,
             fill,
             blend,
             clip,
@@ -679,6 +684,7 @@ fn try_main() -> Result<()> {
             if let Some(v) = radius {
                 p.radius = v;
             }
+            p.detail_radius = detail_radius.filter(|&r| r != 0.0);
             // `unwrap`'s fill unless asked: these are its errors.
             p.fill = match fill {
                 None => gleam_peer::unwrap::STILL_VIEWS_FILL,

@@ -39,6 +39,7 @@
 
 pub mod blend;
 pub mod bound;
+pub mod detail;
 pub mod fast;
 pub mod geometric;
 mod nearest;

@@ -1,0 +1,112 @@
+//! Detail where one view saw a direction, the average where views overlap,
+//! and the irradiance of the average ([`crate::policy::Policy::detail_radius`]:
+//! `unwrap`'s still views with every ball pixel).
+//!
+//! A composer's radius trades two errors. One view's ball pixels are sparse
+//! on the cube (about ten texels a pixel on 128 px faces), so a radius of
+//! two texels carries a bright pixel's light over its dark neighbours; the
+//! log error wants the nearest pixel there (radius 1). Where several views
+//! overlap, the average over two texels evens out their disagreements and
+//! the SH irradiance error wants it. So, with `rho` the policy's radius and
+//! `rho_d` the detail radius:
+//!
+//! - `D` = the composition at `rho` (the dense map), `F` = the composition
+//!   at `rho_d` (the detail map), both with the policy's fill;
+//! - `n(t)` = the number of sources whose samples alone, composed at `rho`,
+//!   reach texel `t`;
+//! - `M(t) = D(t)` where `n(t) >= 2`, else `F(t)` (the mixed map; reached
+//!   where the texel it came from was reached);
+//! - per channel `c` and texel direction `d_t`:
+//!   `L(t)_c = M(t)_c * clamp(E_D(d_t)_c / E_M(d_t)_c, 1 / RATIO_BOUND, RATIO_BOUND)`,
+//!   with `E_X` the 9-coefficient SH irradiance of map `X`
+//!   ([`crate::sh::Sh9::project_cube`], [`crate::sh::Sh9::irradiance`]); the
+//!   ratio is 1 where either irradiance is not positive.
+//!
+//! The last step gives the result about the dense map's irradiance (the
+//! ratio is smooth, so it changes the low band by about itself), while the
+//! detail keeps its place. Once, not iterated: three rounds brought the SH
+//! error nearer the dense map's but moved warehouse's dominant light by 91°
+//! (docs/results.md, "Detail where one view saw, the average where views
+//! overlap").
+//!
+//! It costs `2 + sources` compositions (the per-source ones with the pyramid
+//! fill: only their reached texels are read) and two SH projections: for
+//! still views, composed once. The reference composer does not use it: it
+//! is the paper's algorithm.
+
+use super::{ComposeError, ComposeParams, Composer, Composition, FillMode};
+use crate::clock::{Clock, Lap};
+use crate::cubemap::CubeGeometry;
+use crate::sampling::{Sample, SourceId};
+use crate::sh::Sh9;
+use crate::sphere::CubeView;
+use glam::Vec3;
+
+/// The bound on the irradiance ratio of a texel, both ways. The two maps
+/// hold the same samples, so their irradiance differs by a few percent
+/// (docs/results.md); the bound only keeps a texel within a factor of 4 of
+/// the mixed map wherever the irradiance of either is near 0.
+pub const RATIO_BOUND: f32 = 4.0;
+
+/// Composes `samples` as the module docs say. `params.radius` is `rho`;
+/// `detail_radius` must be at least 1 and finite. `geometry` must be of
+/// `params.face_res`. The result's stage times are the sums over its
+/// compositions, the mixing and the ratio counted in `fill_ms`; its
+/// coverage is the solid-angle share of its reached texels;
+/// `clipped_left_out` is the dense composition's.
+pub fn compose_detailed(
+    composer: &mut dyn Composer,
+    samples: &[Sample],
+    params: &ComposeParams,
+    detail_radius: f32,
+    geometry: &CubeGeometry,
+    clock: &mut dyn Clock,
+) -> Result<Composition, ComposeError> {
+    let dense = composer.compose(samples, params, clock)?;
+    let mut out = composer.compose(samples, &ComposeParams { radius: detail_radius, ..*params }, clock)?;
+    let n = out.cubemap.texels.len();
+    // How many sources reach each texel alone.
+    let mut sources: Vec<SourceId> = samples.iter().map(|s| s.source).collect();
+    sources.sort_unstable();
+    sources.dedup();
+    let mut count = vec![0u16; n];
+    let mut own = Vec::new();
+    let reach_params = ComposeParams { fill: FillMode::Pyramid, ..*params };
+    let mut times = [dense.times, out.times];
+    for &src in &sources {
+        own.clear();
+        own.extend(samples.iter().filter(|s| s.source == src).copied());
+        let one = composer.compose(&own, &reach_params, clock)?;
+        for (c, &r) in count.iter_mut().zip(&one.reached) {
+            *c = c.saturating_add(u16::from(r));
+        }
+        times[0].splat_ms += one.times.splat_ms;
+        times[0].resolve_ms += one.times.resolve_ms;
+        times[0].fill_ms += one.times.fill_ms;
+    }
+    let mut lap = Lap::start(clock);
+    for (k, _) in count.iter().enumerate().filter(|(_, c)| **c >= 2) {
+        out.cubemap.texels[k] = dense.cubemap.texels[k];
+        out.reached[k] = dense.reached[k];
+    }
+    let e_dense = Sh9::project_cube(&CubeView { map: &dense.cubemap, geometry });
+    let e_mixed = Sh9::project_cube(&CubeView { map: &out.cubemap, geometry });
+    for (t, &d) in out.cubemap.texels.iter_mut().zip(&geometry.dirs) {
+        *t *= irradiance_ratio(e_dense.irradiance(d), e_mixed.irradiance(d));
+    }
+    let covered: f64 = out.reached.iter().enumerate().filter(|(_, r)| **r).map(|(k, _)| f64::from(geometry.solid_angle_of(k))).sum();
+    out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
+    out.clipped_left_out = dense.clipped_left_out;
+    out.times.splat_ms = times[0].splat_ms + times[1].splat_ms;
+    out.times.resolve_ms = times[0].resolve_ms + times[1].resolve_ms;
+    out.times.fill_ms = times[0].fill_ms + times[1].fill_ms + lap.lap_ms();
+    Ok(out)
+}
+
+/// `clamp(dense / mixed, 1 / RATIO_BOUND, RATIO_BOUND)` per channel, 1
+/// where either is not positive (or not finite).
+#[must_use]
+pub fn irradiance_ratio(dense: Vec3, mixed: Vec3) -> Vec3 {
+    let ok = dense.cmpgt(Vec3::ZERO) & mixed.cmpgt(Vec3::ZERO) & dense.is_finite_mask() & mixed.is_finite_mask();
+    Vec3::select(ok, (dense / mixed).clamp(Vec3::splat(1.0 / RATIO_BOUND), Vec3::splat(RATIO_BOUND)), Vec3::ONE)
+}

@@ -1,0 +1,153 @@
+//! Detail where one view saw, the average where views overlap
+//! (`compose::detail`, `Policy::detail_radius`): the formula written again
+//! from the module's docs, closed forms, and the estimator's use of it.
+
+mod common;
+
+use common::sample;
+use gleam_core::clock::NoClock;
+use gleam_core::compose::detail::{compose_detailed, irradiance_ratio, RATIO_BOUND};
+use gleam_core::compose::fast::FastComposer;
+use gleam_core::compose::{Blend, ComposeParams, Composer, ComposerKind, FillMode};
+use gleam_core::cubemap::CubeGeometry;
+use gleam_core::estimate::Estimator;
+use gleam_core::geom::fibonacci_sphere;
+use gleam_core::glam::Vec3;
+use gleam_core::policy::{Policy, PolicyError};
+use gleam_core::sampling::Sample;
+use gleam_core::sh::Sh9;
+use gleam_core::sphere::CubeView;
+
+const RES: usize = 24;
+
+fn params() -> ComposeParams {
+    ComposeParams { face_res: RES, radius: 2.0, sharpness: 2.0, fill: FillMode::Geometric, blend: Blend::Linear }
+}
+
+/// A sky brighter towards +Y with one bright spot, sampled along `dirs`, all
+/// from `source`.
+fn samples(dirs: &[Vec3], source: u32) -> Vec<Sample> {
+    dirs.iter()
+        .map(|&d| {
+            let spot = if d.dot(Vec3::new(0.6, 0.64, 0.48)) > 0.97 { 40.0 } else { 0.0 };
+            let l = 0.2 + 0.8 * (0.5 + 0.5 * d.y) + spot;
+            Sample { source, ..sample(d, Vec3::new(l, 0.9 * l, 0.7 * l)) }
+        })
+        .collect()
+}
+
+#[test]
+fn the_ratio_is_bounded_and_one_where_it_has_no_meaning() {
+    let r = irradiance_ratio(Vec3::new(2.0, 1.0, 100.0), Vec3::new(1.0, 2.0, 1.0));
+    assert_eq!(r, Vec3::new(2.0, 0.5, RATIO_BOUND));
+    assert_eq!(irradiance_ratio(Vec3::new(1.0, 1.0, 1.0), Vec3::new(1000.0, 1.0, 1.0)).x, 1.0 / RATIO_BOUND);
+    for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+        assert_eq!(irradiance_ratio(Vec3::splat(bad), Vec3::ONE), Vec3::ONE, "dense {bad}");
+        assert_eq!(irradiance_ratio(Vec3::ONE, Vec3::splat(bad)), Vec3::ONE, "mixed {bad}");
+    }
+}
+
+/// The module's rule, written again from its docs with the composer's
+/// public parts: dense and detail maps, the per-source reach counts, the
+/// mix, the ratio of SH irradiance.
+fn by_the_rule(s: &[Sample], p: &ComposeParams, detail: f32) -> Vec<Vec3> {
+    let mut c = FastComposer::default();
+    let dense = c.compose(s, p, &mut NoClock).expect("dense");
+    let fine = c.compose(s, &ComposeParams { radius: detail, ..*p }, &mut NoClock).expect("detail");
+    let mut count = vec![0; dense.reached.len()];
+    let mut sources: Vec<u32> = s.iter().map(|x| x.source).collect();
+    sources.sort_unstable();
+    sources.dedup();
+    for src in sources {
+        let own: Vec<Sample> = s.iter().filter(|x| x.source == src).copied().collect();
+        let one = c.compose(&own, p, &mut NoClock).expect("one source");
+        for (n, r) in count.iter_mut().zip(&one.reached) {
+            *n += usize::from(*r);
+        }
+    }
+    let mixed = gleam_core::cubemap::Cubemap {
+        res: p.face_res,
+        texels: (0..count.len()).map(|k| if count[k] >= 2 { dense.cubemap.texels[k] } else { fine.cubemap.texels[k] }).collect(),
+    };
+    let g = CubeGeometry::new(p.face_res);
+    let ed = Sh9::project_cube(&CubeView { map: &dense.cubemap, geometry: &g });
+    let em = Sh9::project_cube(&CubeView { map: &mixed, geometry: &g });
+    mixed.texels.iter().zip(&g.dirs).map(|(&t, &d)| t * irradiance_ratio(ed.irradiance(d), em.irradiance(d))).collect()
+}
+
+#[test]
+fn the_composition_is_the_rule() {
+    let dirs = fibonacci_sphere(900);
+    let p = params();
+    let g = CubeGeometry::new(RES);
+    // One source (the detail map everywhere), and two overlapping on half
+    // the sphere (the dense map there).
+    let one = samples(&dirs, 0);
+    let mut two = samples(&dirs, 0);
+    two.extend(samples(&dirs.iter().filter(|d| d.x > 0.0).map(|&d| (d + Vec3::new(0.0, 0.01, 0.0)).normalize()).collect::<Vec<_>>(), 1));
+    for (name, s) in [("one source", one), ("two sources", two)] {
+        let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+        let want = by_the_rule(&s, &p, 1.0);
+        assert_eq!(got.cubemap.texels, want, "{name}");
+        assert!(got.cubemap.texels.iter().all(|t| t.is_finite() && t.min_element() >= 0.0), "{name}");
+    }
+}
+
+#[test]
+fn overlap_takes_the_dense_map_and_its_irradiance() {
+    // Two sources with the same samples reach the same texels: wherever
+    // anything reached, the dense map is taken, so the ratio is 1 up to the
+    // holes' share and the result is the dense composition there.
+    let dirs = fibonacci_sphere(1500);
+    let p = params();
+    let g = CubeGeometry::new(RES);
+    let mut s = samples(&dirs, 0);
+    s.extend(samples(&dirs, 1));
+    let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+    let dense = FastComposer::default().compose(&s, &p, &mut NoClock).expect("dense");
+    let mut taken = 0;
+    for k in 0..got.reached.len() {
+        if dense.reached[k] {
+            taken += 1;
+            let (a, b) = (got.cubemap.texels[k], dense.cubemap.texels[k]);
+            assert!((a - b).abs().max_element() <= 2e-3 * b.max_element(), "texel {k}: {a} against {b}");
+        }
+    }
+    assert!(taken > got.reached.len() / 2, "{taken} texels reached");
+}
+
+#[test]
+fn a_constant_environment_stays_constant() {
+    let dirs = fibonacci_sphere(1200);
+    let c = Vec3::new(0.7, 0.5, 0.3);
+    let mut s: Vec<Sample> = dirs.iter().map(|&d| sample(d, c)).collect();
+    s.extend(dirs.iter().filter(|d| d.z > 0.3).map(|&d| Sample { source: 1, ..sample(d, c) }));
+    let g = CubeGeometry::new(RES);
+    let got = compose_detailed(&mut FastComposer::default(), &s, &params(), 1.0, &g, &mut NoClock).expect("compose");
+    for t in &got.cubemap.texels {
+        assert!((*t - c).abs().max_element() <= 1e-4, "{t} against {c}");
+    }
+    assert!(got.coverage > 0.0 && got.coverage <= 1.0);
+}
+
+#[test]
+fn the_policy_checks_the_detail_radius_and_the_reference_ignores_it() {
+    let mut p = Policy::preset("SV").expect("SV");
+    assert_eq!(p.detail_radius, None);
+    for bad in [0.5, 65.0, f32::NAN] {
+        p.detail_radius = Some(bad);
+        assert!(matches!(p.validate(), Err(PolicyError::OutOfRange { field: "detail_radius", .. })), "{bad}");
+    }
+    p.detail_radius = Some(1.0);
+    p.validate().expect("1 texel");
+    p.face_res = RES;
+    let dirs = fibonacci_sphere(800);
+    let s = samples(&dirs, 0);
+    let with = Estimator::new(p, ComposerKind::Reference).estimate(&s, 0, &mut NoClock).expect("reference");
+    let without =
+        Estimator::new(Policy { detail_radius: None, ..p }, ComposerKind::Reference).estimate(&s, 0, &mut NoClock).expect("reference");
+    assert_eq!(with.composition.cubemap.texels, without.composition.cubemap.texels);
+    // The fast composer takes it: the one-source result is the rule's.
+    let fast = Estimator::new(p, ComposerKind::Fast).estimate(&s, 0, &mut NoClock).expect("fast");
+    assert_eq!(fast.composition.cubemap.texels, by_the_rule(&s, &p.compose_params(), 1.0));
+}
