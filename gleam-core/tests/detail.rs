@@ -89,6 +89,10 @@ fn the_composition_is_the_rule() {
         let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
         let want = by_the_rule(&s, &p, 1.0);
         assert_eq!(got.cubemap.texels, want, "{name}");
+        // What the samples reach is the dense composition's.
+        let dense = FastComposer::default().compose(&s, &p, &mut NoClock).expect("dense");
+        assert_eq!(got.reached, dense.reached, "{name}");
+        assert_eq!(got.coverage, dense.coverage, "{name}");
         assert!(got.cubemap.texels.iter().all(|t| t.is_finite() && t.min_element() >= 0.0), "{name}");
     }
 }

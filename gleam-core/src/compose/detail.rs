@@ -14,8 +14,7 @@
 //!   at `rho_d` (the detail map), both with the policy's fill;
 //! - `n(t)` = the number of sources whose samples alone, composed at `rho`,
 //!   reach texel `t`;
-//! - `M(t) = D(t)` where `n(t) >= 2`, else `F(t)` (the mixed map; reached
-//!   where the texel it came from was reached);
+//! - `M(t) = D(t)` where `n(t) >= 2`, else `F(t)` (the mixed map);
 //! - per channel `c` and texel direction `d_t`:
 //!   `L(t)_c = M(t)_c * clamp(E_D(d_t)_c / E_M(d_t)_c, 1 / RATIO_BOUND, RATIO_BOUND)`,
 //!   with `E_X` the 9-coefficient SH irradiance of map `X`
@@ -52,8 +51,8 @@ pub const RATIO_BOUND: f32 = 4.0;
 /// `detail_radius` must be at least 1 and finite. `geometry` must be of
 /// `params.face_res`. The result's stage times are the sums over its
 /// compositions, the mixing and the ratio counted in `fill_ms`; its
-/// coverage is the solid-angle share of its reached texels;
-/// `clipped_left_out` is the dense composition's.
+/// `reached`, coverage and `clipped_left_out` are the dense composition's
+/// (what the samples reach at the policy's radius).
 pub fn compose_detailed(
     composer: &mut dyn Composer,
     samples: &[Sample],
@@ -87,15 +86,16 @@ pub fn compose_detailed(
     let mut lap = Lap::start(clock);
     for (k, _) in count.iter().enumerate().filter(|(_, c)| **c >= 2) {
         out.cubemap.texels[k] = dense.cubemap.texels[k];
-        out.reached[k] = dense.reached[k];
     }
     let e_dense = Sh9::project_cube(&CubeView { map: &dense.cubemap, geometry });
     let e_mixed = Sh9::project_cube(&CubeView { map: &out.cubemap, geometry });
     for (t, &d) in out.cubemap.texels.iter_mut().zip(&geometry.dirs) {
         *t *= irradiance_ratio(e_dense.irradiance(d), e_mixed.irradiance(d));
     }
-    let covered: f64 = out.reached.iter().enumerate().filter(|(_, r)| **r).map(|(k, _)| f64::from(geometry.solid_angle_of(k))).sum();
-    out.coverage = (covered / (4.0 * std::f64::consts::PI)) as f32;
+    // What the samples reach is the dense composition's (the detail radius
+    // only narrows where a lone view's value is taken from).
+    out.reached.clone_from(&dense.reached);
+    out.coverage = dense.coverage;
     out.clipped_left_out = dense.clipped_left_out;
     out.times.splat_ms = times[0].splat_ms + times[1].splat_ms;
     out.times.resolve_ms = times[0].resolve_ms + times[1].resolve_ms;

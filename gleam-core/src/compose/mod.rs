@@ -26,6 +26,9 @@
 //!   samples ([`FillMode::Exact`], `nearest`), and optionally a pass that
 //!   gives each hole the geometric mean round it, its light kept in the
 //!   brighter texels ([`FillMode::Geometric`], [`geometric`]).
+//! * [`detail`]: above a composer, for still views: the fast composer at
+//!   the policy's radius where views overlap and at a smaller one where a
+//!   single view reaches, with the irradiance of the former.
 //!
 //! How many threads make [`fast::FastComposer`] fastest on a machine is
 //! measured, not assumed: [`plan::plan_threads`].
