@@ -57,8 +57,10 @@ pub struct Policy {
     /// texel, the policy's `radius` elsewhere, with the irradiance of the
     /// composition at `radius` ([`crate::compose::detail`]); `None` (the
     /// presets'): `radius` everywhere. `unwrap`'s still views with every
-    /// ball pixel take 1 (docs/results.md). The reference composer ignores
-    /// it.
+    /// ball pixel take 1 (docs/results.md). [`crate::estimate::Estimator::estimate`]
+    /// with the fast composer takes it; the reference composer (the paper's
+    /// algorithm) and the batch-by-batch estimate of a peer's stream do not
+    /// (`gleam-peer` refuses it there).
     #[serde(default)]
     pub detail_radius: Option<f32>,
 }

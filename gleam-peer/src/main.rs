@@ -221,6 +221,21 @@ impl PolicyArgs {
             ComposerArg::Reference => ComposerKind::Reference,
             ComposerArg::Fast => ComposerKind::Fast,
         };
+        // Nothing asked for is silently ignored: a peer's stream composes
+        // batch by batch, and the reference is the paper's algorithm.
+        if let Some(r) = self.detail_radius.filter(|&r| r != 0.0) {
+            anyhow::ensure!(
+                still,
+                "--detail-radius {r} applies to still views (unwrap, demo); a peer's stream composes batch by batch without it"
+            );
+            anyhow::ensure!(
+                c == ComposerKind::Fast,
+                "--detail-radius {r} applies to the fast composer; the reference composer is the paper's algorithm"
+            );
+        }
+        if c == ComposerKind::Reference {
+            p.detail_radius = None;
+        }
         Ok((p, c))
     }
 }

@@ -128,6 +128,29 @@ fn unwrap_takes_every_ball_pixel_unless_a_policy_or_a_budget_is_given() {
     let o = run(&["unwrap", "--view", &view, "--out", out.to_str().expect("utf-8"), "--detail-radius", "0.5"]);
     assert!(!o.status.success());
     assert!(text(&o).contains("detail_radius"), "{}", text(&o));
+    // Not silently ignored where it does not apply.
+    let o = run(&["unwrap", "--view", &view, "--out", out.to_str().expect("utf-8"), "--composer", "reference", "--detail-radius", "1"]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("applies to the fast composer"), "{}", text(&o));
+    let (ref_text, reference) = unwrap(&["--composer", "reference"]);
+    assert!(reference["policy"]["detail_radius"].is_null(), "{ref_text}");
+    // A peer's stream refuses it before it joins anything (the address is
+    // never dialled: the policy is checked first).
+    let o = run(&[
+        "run",
+        "--secret",
+        "x",
+        "--replay",
+        dir.path().join("none").to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--host",
+        "127.0.0.1:9",
+        "--detail-radius",
+        "1",
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("applies to still views"), "{}", text(&o));
 }
 
 #[test]
