@@ -155,3 +155,22 @@ fn the_policy_checks_the_detail_radius_and_the_reference_ignores_it() {
     let fast = Estimator::new(p, ComposerKind::Fast).estimate(&s, 0, &mut NoClock).expect("fast");
     assert_eq!(fast.composition.cubemap.texels, by_the_rule(&s, &p.compose_params(), 1.0));
 }
+
+#[test]
+fn the_bound_rule_runs_once_at_the_policys_radius() {
+    // Clipped samples (lower bounds, read low) beside unclipped ones: the
+    // rule at the policy's radius reaches twice as far as at the detail
+    // radius, and every composition takes the samples it keeps.
+    let dirs = fibonacci_sphere(700);
+    let p = params();
+    let mut s = samples(&dirs, 0);
+    let offset = Vec3::new(0.09, 0.05, -0.07);
+    s.extend(dirs.iter().step_by(3).map(|&d| Sample { clipped: true, radiance: Vec3::splat(0.05), ..sample(d + offset, Vec3::ZERO) }));
+    let (kept, at_rho) = gleam_core::compose::bound::apply(&s, RES, p.radius);
+    let (_, at_detail) = gleam_core::compose::bound::apply(&s, RES, 1.0);
+    assert!(at_rho > at_detail, "the case must tell the radii apart: {at_rho} against {at_detail}");
+    let g = CubeGeometry::new(RES);
+    let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+    assert_eq!(got.clipped_left_out, at_rho);
+    assert_eq!(got.cubemap.texels, by_the_rule(&kept, &p, 1.0));
+}

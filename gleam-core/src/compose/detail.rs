@@ -28,6 +28,9 @@
 //! (docs/results.md, "Detail where one view saw, the average where views
 //! overlap").
 //!
+//! The bound rule ([`super::bound`]) runs once, at `rho`, and all three
+//! kinds of composition take the samples it keeps.
+//!
 //! It costs `2 + sources` compositions (the per-source ones with the pyramid
 //! fill: only their reached texels are read) and two SH projections: for
 //! still views, composed once. The reference composer does not use it: it
@@ -51,8 +54,9 @@ pub const RATIO_BOUND: f32 = 4.0;
 /// `detail_radius` must be at least 1 and finite. `geometry` must be of
 /// `params.face_res`. The result's stage times are the sums over its
 /// compositions, the mixing and the ratio counted in `fill_ms`; its
-/// `reached`, coverage and `clipped_left_out` are the dense composition's
-/// (what the samples reach at the policy's radius).
+/// `reached` and coverage are the dense composition's (what the samples
+/// reach at the policy's radius), `clipped_left_out` the bound rule's at
+/// that radius.
 pub fn compose_detailed(
     composer: &mut dyn Composer,
     samples: &[Sample],
@@ -61,8 +65,18 @@ pub fn compose_detailed(
     geometry: &CubeGeometry,
     clock: &mut dyn Clock,
 ) -> Result<Composition, ComposeError> {
-    let dense = composer.compose(samples, params, clock)?;
-    let mut out = composer.compose(samples, &ComposeParams { radius: detail_radius, ..*params }, clock)?;
+    // The bound rule once, at the policy's radius, for every composition
+    // below: which clipped samples stand for no light of their own does not
+    // depend on the detail radius (at a radius of 1 the rule would reach
+    // half as far and keep clipped samples the dense map leaves out).
+    let (kept, left_out) = super::bound::apply(samples, params.face_res, params.radius);
+    let samples: &[Sample] = &kept;
+    let compose = |composer: &mut dyn Composer, s: &[Sample], p: &ComposeParams, clock: &mut dyn Clock| {
+        let mut c = Composition::empty();
+        composer.compose_as_given(s, p, clock, &mut c).map(|()| c)
+    };
+    let dense = compose(composer, samples, params, clock)?;
+    let mut out = compose(composer, samples, &ComposeParams { radius: detail_radius, ..*params }, clock)?;
     let n = out.cubemap.texels.len();
     // How many sources reach each texel alone.
     let mut sources: Vec<SourceId> = samples.iter().map(|s| s.source).collect();
@@ -75,7 +89,7 @@ pub fn compose_detailed(
     for &src in &sources {
         own.clear();
         own.extend(samples.iter().filter(|s| s.source == src).copied());
-        let one = composer.compose(&own, &reach_params, clock)?;
+        let one = compose(composer, &own, &reach_params, clock)?;
         for (c, &r) in count.iter_mut().zip(&one.reached) {
             *c = c.saturating_add(u16::from(r));
         }
@@ -96,7 +110,7 @@ pub fn compose_detailed(
     // only narrows where a lone view's value is taken from).
     out.reached.clone_from(&dense.reached);
     out.coverage = dense.coverage;
-    out.clipped_left_out = dense.clipped_left_out;
+    out.clipped_left_out = left_out;
     out.times.splat_ms = times[0].splat_ms + times[1].splat_ms;
     out.times.resolve_ms = times[0].resolve_ms + times[1].resolve_ms;
     out.times.fill_ms = times[0].fill_ms + times[1].fill_ms + lap.lap_ms();
