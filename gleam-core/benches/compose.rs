@@ -105,7 +105,7 @@ fn bench(c: &mut Criterion) {
 
     // The fast composer's fills, same samples, same run: the pyramid (the
     // default), the local search of the nearest reached texels, the exact
-    // nearest-sample fill and the pyramid with the geometric pass
+    // nearest-sample fill and that fill with the geometric pass
     // (`unwrap`'s default for still views).
     let mut local = c.benchmark_group("fast-fill");
     local.sample_size(20);

@@ -138,7 +138,7 @@ enum FillArg {
     Local,
     /// The reference's nearest-sample fill, exactly.
     Exact,
-    /// The pyramid, then each hole the geometric mean round it where darker, its light kept in the brighter texels.
+    /// The exact fill, then each hole the geometric mean round it where darker, its light kept in the brighter texels.
     Geometric,
 }
 
