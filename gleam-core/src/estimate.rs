@@ -49,7 +49,9 @@ pub struct Quality {
 pub struct Estimate {
     /// The composed cubemap.
     pub composition: Composition,
-    /// Its SH.
+    /// Its SH irradiance: the cubemap's projection, or with a
+    /// [`Policy::detail_radius`] the dense map's
+    /// ([`crate::compose::detail::Detailed::irradiance`]).
     pub sh: Sh9,
     /// Its dominant light (`None` when black).
     pub light: Option<DominantLight>,
@@ -114,16 +116,17 @@ impl Estimator {
     /// [`Policy::detail_radius`], through [`crate::compose::detail`]).
     pub fn estimate(&mut self, samples: &[Sample], now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
         let params = self.policy.compose_params();
-        let composition = match (self.policy.detail_radius, self.kind) {
+        let (composition, irradiance) = match (self.policy.detail_radius, self.kind) {
             (Some(r), ComposerKind::Fast) => {
-                crate::compose::detail::compose_detailed(self.composer.as_mut(), samples, &params, r, &self.geometry, clock)?
+                let d = crate::compose::detail::compose_detailed(self.composer.as_mut(), samples, &params, r, &self.geometry, clock)?;
+                (d.composition, Some(d.irradiance))
             }
-            _ => self.composer.compose(samples, &params, clock)?,
+            _ => (self.composer.compose(samples, &params, clock)?, None),
         };
         let mut per_source = BTreeMap::new();
         count_per_source(samples, &mut per_source);
         let oldest = samples.iter().map(|s| s.timestamp_ms).min().unwrap_or(i64::MAX);
-        Ok(self.finish(composition, samples.len(), per_source, oldest, now_ms, clock))
+        Ok(self.finish(composition, irradiance, samples.len(), per_source, oldest, now_ms, clock))
     }
 
     /// What changed in `store` since the last [`Estimator::estimate_delta`]
@@ -149,13 +152,17 @@ impl Estimator {
             used += samples.len();
             count_per_source(samples, &mut per_source);
         }
-        Ok(self.finish(out, used, per_source, oldest, now_ms, clock))
+        Ok(self.finish(out, None, used, per_source, oldest, now_ms, clock))
     }
 
-    /// SH, light and quality factors of a composition.
+    /// SH (`irradiance` where the composition came with its own, else
+    /// projected from its cubemap), light and quality factors of a
+    /// composition.
+    #[allow(clippy::too_many_arguments)]
     fn finish(
         &mut self,
         composition: Composition,
+        irradiance: Option<Sh9>,
         samples_used: usize,
         per_source: BTreeMap<SourceId, usize>,
         oldest: i64,
@@ -164,7 +171,7 @@ impl Estimator {
     ) -> Estimate {
         let mut lap = Lap::start(clock);
         let view = CubeView { map: &composition.cubemap, geometry: &self.geometry };
-        let sh = Sh9::project_cube(&view);
+        let sh = irradiance.unwrap_or_else(|| Sh9::project_cube(&view));
         let sh_ms = lap.lap_ms();
         let light = dominant_light_cube(&view);
         let light_ms = lap.lap_ms();

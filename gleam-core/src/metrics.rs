@@ -148,10 +148,13 @@ impl GroundTruth {
         self.evaluate_parts(&self.reduce_cubemap(est), &Sh9::project_cube(&view), crate::light::dominant_light_cube(&view))
     }
 
-    /// Errors of an estimate whose SH and dominant light are already known
-    /// (an [`crate::estimate::Estimate`] has them, projected from the same
-    /// cubemap as [`GroundTruth::evaluate_cubemap`] would): the same figures
-    /// without projecting again.
+    /// Errors of an estimate, of its own SH and dominant light (an
+    /// [`crate::estimate::Estimate`] has them): without a detail radius
+    /// they are projected from its cubemap, so these are
+    /// [`GroundTruth::evaluate_cubemap`]'s figures without projecting again;
+    /// with one the SH is the dense map's
+    /// ([`crate::compose::detail::Detailed::irradiance`]), what a renderer is
+    /// given for diffuse light.
     #[must_use]
     pub fn evaluate_estimate(&self, est: &crate::estimate::Estimate) -> ErrorMetrics {
         self.evaluate_parts(&self.reduce_cubemap(&est.composition.cubemap), &est.sh, est.light)

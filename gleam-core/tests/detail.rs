@@ -86,11 +86,15 @@ fn the_composition_is_the_rule() {
     let mut two = samples(&dirs, 0);
     two.extend(samples(&dirs.iter().filter(|d| d.x > 0.0).map(|&d| (d + Vec3::new(0.0, 0.01, 0.0)).normalize()).collect::<Vec<_>>(), 1));
     for (name, s) in [("one source", one), ("two sources", two)] {
-        let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+        let detailed = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+        let got = &detailed.composition;
         let want = by_the_rule(&s, &p, 1.0);
         assert_eq!(got.cubemap.texels, want, "{name}");
-        // What the samples reach is the dense composition's.
+        // What the samples reach is the dense composition's, and so is the
+        // irradiance: the dense map's projection, not the result's.
         let dense = FastComposer::default().compose(&s, &p, &mut NoClock).expect("dense");
+        let e_dense = Sh9::project_cube(&CubeView { map: &dense.cubemap, geometry: &g });
+        assert_eq!(detailed.irradiance, e_dense, "{name}");
         assert_eq!(got.reached, dense.reached, "{name}");
         assert_eq!(got.coverage, dense.coverage, "{name}");
         assert!(got.cubemap.texels.iter().all(|t| t.is_finite() && t.min_element() >= 0.0), "{name}");
@@ -107,7 +111,7 @@ fn overlap_takes_the_dense_map_and_its_irradiance() {
     let g = CubeGeometry::new(RES);
     let mut s = samples(&dirs, 0);
     s.extend(samples(&dirs, 1));
-    let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+    let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose").composition;
     let dense = FastComposer::default().compose(&s, &p, &mut NoClock).expect("dense");
     let mut taken = 0;
     for k in 0..got.reached.len() {
@@ -127,7 +131,7 @@ fn a_constant_environment_stays_constant() {
     let mut s: Vec<Sample> = dirs.iter().map(|&d| sample(d, c)).collect();
     s.extend(dirs.iter().filter(|d| d.z > 0.3).map(|&d| Sample { source: 1, ..sample(d, c) }));
     let g = CubeGeometry::new(RES);
-    let got = compose_detailed(&mut FastComposer::default(), &s, &params(), 1.0, &g, &mut NoClock).expect("compose");
+    let got = compose_detailed(&mut FastComposer::default(), &s, &params(), 1.0, &g, &mut NoClock).expect("compose").composition;
     for t in &got.cubemap.texels {
         assert!((*t - c).abs().max_element() <= 1e-4, "{t} against {c}");
     }
@@ -154,6 +158,13 @@ fn the_policy_checks_the_detail_radius_and_the_reference_ignores_it() {
     // The fast composer takes it: the one-source result is the rule's.
     let fast = Estimator::new(p, ComposerKind::Fast).estimate(&s, 0, &mut NoClock).expect("fast");
     assert_eq!(fast.composition.cubemap.texels, by_the_rule(&s, &p.compose_params(), 1.0));
+    // Its SH is the dense map's (the policy's radius alone), not the
+    // projection of its cubemap, which differs.
+    let g = CubeGeometry::new(RES);
+    let dense = Estimator::new(Policy { detail_radius: None, ..p }, ComposerKind::Fast).estimate(&s, 0, &mut NoClock).expect("dense");
+    assert_eq!(fast.sh, dense.sh);
+    let own = Sh9::project_cube(&CubeView { map: &fast.composition.cubemap, geometry: &g });
+    assert_ne!(fast.sh, own, "the case must tell the two apart");
 }
 
 #[test]
@@ -170,7 +181,7 @@ fn the_bound_rule_runs_once_at_the_policys_radius() {
     let (_, at_detail) = gleam_core::compose::bound::apply(&s, RES, 1.0);
     assert!(at_rho > at_detail, "the case must tell the radii apart: {at_rho} against {at_detail}");
     let g = CubeGeometry::new(RES);
-    let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+    let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose").composition;
     assert_eq!(got.clipped_left_out, at_rho);
     assert_eq!(got.cubemap.texels, by_the_rule(&kept, &p, 1.0));
 }

@@ -274,7 +274,7 @@ pub fn run(opts: &UnwrapOptions) -> Result<UnwrapReport, UnwrapError> {
         Some(t) => {
             let views: Vec<_> = loaded.iter().map(|v| (&v.image, &v.meta)).collect();
             let plain = plain_unwrap(&views, t.reduced.width);
-            (Some(t.evaluate_cubemap(&estimate.composition.cubemap)), Some(t.evaluate_reduced(&plain)))
+            (Some(t.evaluate_estimate(&estimate)), Some(t.evaluate_reduced(&plain)))
         }
         None => (None, None),
     };

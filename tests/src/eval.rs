@@ -190,7 +190,7 @@ pub fn evaluate(
             views: views.len(),
             capture,
             method: c.name().into(),
-            error: truth.evaluate_cubemap(&est.composition.cubemap),
+            error: truth.evaluate_estimate(&est),
             coverage: est.quality.coverage,
             samples: est.quality.samples_used,
         });

@@ -28,6 +28,15 @@
 //! (docs/results.md, "Detail where one view saw, the average where views
 //! overlap").
 //!
+//! The estimate's SH irradiance is `E_D` itself ([`Detailed::irradiance`]),
+//! not the projection of `L`: irradiance is an integral over a hemisphere,
+//! which the average over overlapping views estimates better than the
+//! detail (measured: with `E_L` the SH error was higher than the
+//! reference's in 27 of 48 configurations, up to 2.2 times; docs/results.md,
+//! "The estimate's irradiance from the dense map"). So the cubemap and the
+//! SH are two estimates from the same samples, each by the rule that
+//! measured better for it; the ratio step brings `E_L` near `E_D`.
+//!
 //! The bound rule ([`super::bound`]) runs once, at `rho`, and all three
 //! kinds of composition take the samples it keeps.
 //!
@@ -50,13 +59,23 @@ use glam::Vec3;
 /// the mixed map wherever the irradiance of either is near 0.
 pub const RATIO_BOUND: f32 = 4.0;
 
+/// What [`compose_detailed`] gives.
+#[derive(Debug, Clone)]
+pub struct Detailed {
+    /// The result `L`: the mixed map with the ratio applied; its `reached`
+    /// and coverage are the dense composition's.
+    pub composition: Composition,
+    /// `E_D`, the dense map's SH irradiance: the estimate's SH.
+    pub irradiance: Sh9,
+}
+
 /// Composes `samples` as the module docs say. `params.radius` is `rho`;
 /// `detail_radius` must be at least 1 and finite. `geometry` must be of
 /// `params.face_res`. The result's stage times are the sums over its
 /// compositions, the mixing and the ratio counted in `fill_ms`; its
 /// `reached` and coverage are the dense composition's (what the samples
 /// reach at the policy's radius), `clipped_left_out` the bound rule's at
-/// that radius.
+/// that radius. The dense map's SH irradiance comes with it.
 pub fn compose_detailed(
     composer: &mut dyn Composer,
     samples: &[Sample],
@@ -64,7 +83,7 @@ pub fn compose_detailed(
     detail_radius: f32,
     geometry: &CubeGeometry,
     clock: &mut dyn Clock,
-) -> Result<Composition, ComposeError> {
+) -> Result<Detailed, ComposeError> {
     // The bound rule once, at the policy's radius, for every composition
     // below: which clipped samples stand for no light of their own does not
     // depend on the detail radius (at a radius of 1 the rule would reach
@@ -114,7 +133,7 @@ pub fn compose_detailed(
     out.times.splat_ms = times[0].splat_ms + times[1].splat_ms;
     out.times.resolve_ms = times[0].resolve_ms + times[1].resolve_ms;
     out.times.fill_ms = times[0].fill_ms + times[1].fill_ms + lap.lap_ms();
-    Ok(out)
+    Ok(Detailed { composition: out, irradiance: e_dense })
 }
 
 /// `clamp(dense / mixed, 1 / RATIO_BOUND, RATIO_BOUND)` per channel, 1
