@@ -711,3 +711,43 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn fast_is_as_accurate_at_face_edges_as_inside() {
+    // A smooth field, about 8 samples a texel: the RMS error of the texels
+    // on a face's edge against the texels three or more from every edge.
+    // The seam-aware splat gives an edge texel the samples across the edge
+    // at their unfolded distance, so it is about as accurate as an interior
+    // one; the reference sees only its own face there, a one-sided
+    // neighbourhood (measured: fast 4.1e-4 at the edge against 3.1e-4
+    // inside, the reference 1.7e-3).
+    let res = 64;
+    let samples: Vec<Sample> = fibonacci_sphere(200_000).into_iter().map(|d| sample(d, smooth(d))).collect();
+    let p = ComposeParams { face_res: res, ..P };
+    let geo = CubeGeometry::new(res);
+    let rms = |comp: &mut dyn Composer| {
+        let out = comp.compose(&samples, &p, &mut NoClock).expect("compose");
+        // (sum of squares, count) on the edge and inside.
+        let mut acc = [(0.0f64, 0u32); 2];
+        for face in Face::ALL {
+            for j in 0..res {
+                for i in 0..res {
+                    let from_edge = i.min(j).min(res - 1 - i).min(res - 1 - j);
+                    let part = match from_edge {
+                        0 => 0,
+                        3.. => 1,
+                        _ => continue,
+                    };
+                    let k = out.cubemap.index(face, i, j);
+                    acc[part].0 += f64::from((out.cubemap.texels[k] - smooth(geo.dirs[k])).length_squared());
+                    acc[part].1 += 1;
+                }
+            }
+        }
+        acc.map(|(s, n)| (s / f64::from(n)).sqrt())
+    };
+    let [fast_edge, fast_inside] = rms(&mut FastComposer::default());
+    let [reference_edge, _] = rms(&mut ReferenceComposer::default());
+    assert!(fast_edge < 1.5 * fast_inside, "fast: {fast_edge:.3e} on the edges against {fast_inside:.3e} inside");
+    assert!(reference_edge > 2.0 * fast_edge, "the case must tell the two apart: reference {reference_edge:.3e}, fast {fast_edge:.3e}");
+}
