@@ -77,8 +77,8 @@ struct PolicyArgs {
     #[arg(long, allow_negative_numbers = true)]
     radius: Option<f32>,
     /// The fast composer's radius where at most one view reaches a texel, in texels, with the irradiance of the
-    /// --radius composition; 0: none (the presets'). `unwrap` and `demo` take 1 with every ball pixel (unless
-    /// --policy or --samples is given): the nearest pixel where one view saw, the average where views overlap
+    /// --radius composition, which is also the SH; 0: none (the presets', and a peer's stream). `unwrap` and `demo`
+    /// take 1 (any policy or budget): the nearest pixel where one view saw, the average where views overlap
     /// (docs/results.md).
     #[arg(long, allow_negative_numbers = true)]
     detail_radius: Option<f32>,
@@ -152,18 +152,19 @@ impl PolicyArgs {
 
     /// The policy asked for; `still` (unwrap, demo: one estimate from still
     /// views) takes `unwrap::STILL_VIEWS_ORDER` unless `--order` is given,
-    /// `unwrap::STILL_VIEWS_FILL` unless `--fill` is given,
-    /// a peer's stream the preset's (stratified), and, without `--policy`
-    /// and `--samples`, every ball pixel (`unwrap::STILL_VIEWS_BUDGET`) and
-    /// the detail radius (`unwrap::STILL_VIEWS_DETAIL_RADIUS`).
+    /// `unwrap::STILL_VIEWS_FILL` unless `--fill` is given and
+    /// the detail radius (`unwrap::STILL_VIEWS_DETAIL_RADIUS`) unless
+    /// `--detail-radius` is given, a peer's stream the preset's (stratified,
+    /// no detail radius), and, without `--policy` and `--samples`, every
+    /// ball pixel (`unwrap::STILL_VIEWS_BUDGET`).
     fn build(&self, still: bool) -> Result<(Policy, ComposerKind)> {
         let mut p = Policy::preset(self.policy.as_deref().unwrap_or("SV"))?;
         if still {
             p.order = unwrap::STILL_VIEWS_ORDER;
             p.fill = unwrap::STILL_VIEWS_FILL;
+            p.detail_radius = Some(unwrap::STILL_VIEWS_DETAIL_RADIUS);
             if self.policy.is_none() && self.samples.is_none() {
                 p.samples_per_list = unwrap::STILL_VIEWS_BUDGET;
-                p.detail_radius = Some(unwrap::STILL_VIEWS_DETAIL_RADIUS);
             }
         }
         if let Some(v) = self.samples {

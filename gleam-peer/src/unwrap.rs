@@ -42,16 +42,18 @@ pub const STILL_VIEWS_ORDER: SampleOrder = SampleOrder::Merged;
 pub const STILL_VIEWS_FILL: FillMode = FillMode::Geometric;
 
 /// The detail radius ([`gleam_core::policy::Policy::detail_radius`]) `unwrap`
-/// (and `demo`) take with every ball pixel, when neither `--policy` nor
-/// `--samples` nor `--detail-radius` is given: where one view alone reaches
-/// a texel its nearest pixel (radius 1), where views overlap the average
-/// over the policy's radius, with that average's irradiance. On the
-/// estimator issue's six maps, every pixel, it took every configuration
-/// below the plain unwrap on both log and SH error (one above on log error
-/// without it: hall with one HDR view) and lowered fast's mean log error at
-/// every view count; its SH error is higher than without it (mean with one
-/// HDR view 0.0142 against 0.0133; docs/results.md, "Detail where one view
-/// saw, the average where views overlap").
+/// (and `demo`) take unless `--detail-radius` is given: where one view alone
+/// reaches a texel its nearest pixel (radius 1), where views overlap the
+/// average over the policy's radius, with that average's irradiance, which
+/// is also the estimate's SH. On the estimator issue's six maps with every
+/// ball pixel it took every configuration below the plain unwrap on both
+/// log and SH error (one above on log error without it: hall with one HDR
+/// view) and lowered fast's mean log error at every view count, the SH
+/// error unchanged (docs/results.md, "Detail where one view saw, the average
+/// where views overlap", "The estimate's irradiance from the dense map");
+/// at the SV budget it lowered the log error in 36 of 48 configurations and
+/// the count above the plain unwrap from 4 to 3 (docs/results.md, "The
+/// detail radius at every budget").
 pub const STILL_VIEWS_DETAIL_RADIUS: f32 = 1.0;
 
 /// The samples a view `unwrap` (and `demo`) take when neither `--policy` nor

@@ -114,12 +114,13 @@ fn unwrap_takes_every_ball_pixel_unless_a_policy_or_a_budget_is_given() {
     assert!(sv_text.contains("policy: 4000 samples/list"), "{sv_text}");
     let (_, budget) = unwrap(&["--samples", "1000"]);
     assert_eq!(count(&budget, "emitted"), 1000);
-    // With every ball pixel, and only then, the detail radius (1 texel
-    // where one view reaches) unless --detail-radius says otherwise.
+    // At every budget the detail radius (1 texel where one view reaches)
+    // unless --detail-radius says otherwise.
     let detail = "detail radius 1 texels where one view reaches";
-    assert!(all_text.contains(detail), "{all_text}");
-    assert_eq!(all["policy"]["detail_radius"].as_f64(), Some(1.0), "{all_text}");
-    assert!(!sv_text.contains("detail radius"), "{sv_text}");
+    for (t, r) in [(&all_text, &all), (&sv_text, &sv)] {
+        assert!(t.contains(detail), "{t}");
+        assert_eq!(r["policy"]["detail_radius"].as_f64(), Some(1.0), "{t}");
+    }
     let (off_text, off) = unwrap(&["--detail-radius", "0"]);
     assert!(!off_text.contains("detail radius"), "{off_text}");
     assert!(off["policy"]["detail_radius"].is_null(), "{off_text}");

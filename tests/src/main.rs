@@ -265,7 +265,8 @@ enum Command {
         #[arg(long)]
         face_res: Option<usize>,
         /// The fast composer's radius where at most one view reaches a texel, with the irradiance of the policy's
-        /// radius (unwrap's with every ball pixel: 1; `gleam_core::compose::detail`); 0 or absent: none.
+        /// radius (`gleam_core::compose::detail`); absent: unwrap's (1, since stop 31 at every budget; before
+        /// stop 31 the tables had none: add `--detail-radius 0` to their commands); 0: none.
         #[arg(long)]
         detail_radius: Option<f32>,
         /// The fast composer's fill: geometric (unwrap's, the default), pyramid (the presets'), local or exact.
@@ -684,7 +685,8 @@ fn try_main() -> Result<()> {
             if let Some(v) = radius {
                 p.radius = v;
             }
-            p.detail_radius = detail_radius.filter(|&r| r != 0.0);
+            // `unwrap`'s detail radius unless asked: these are its errors.
+            p.detail_radius = Some(detail_radius.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_DETAIL_RADIUS)).filter(|&r| r != 0.0);
             // `unwrap`'s fill unless asked: these are its errors.
             p.fill = match fill {
                 None => gleam_peer::unwrap::STILL_VIEWS_FILL,
