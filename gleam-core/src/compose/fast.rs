@@ -1478,21 +1478,25 @@ fn dot4x4(d: Vec4, s: [Vec4; 4]) -> Vec4 {
 
 /// Of the four seeds `seed` (values `value`), the one nearest to `d`
 /// (ties: the first), as four [`consider`]s in turn from no seed would
-/// choose: four independent dot products and a tree of selects, rather
-/// than a chain of [`consider`]s. With no seed among them it returns no
-/// seed (`seed[0]`) and `value[0]`, a value nothing reads.
+/// choose: four independent dot products and a tree of comparisons giving
+/// the winner's index, rather than a chain of [`consider`]s (selecting the
+/// index, then reading the winner, runs 1 % fewer instructions in the SV
+/// composition than selecting the seeds and values themselves, by
+/// callgrind, the same output). With no seed among them it returns no seed
+/// (`seed[0]`) and `value[0]`, a value nothing reads.
 #[inline(always)]
 fn nearest_of(d: Vec4, seed: [Vec4; 4], value: [Vec4; 4]) -> (f32, Vec4, Vec4) {
     let score = dot4x4(d, seed).to_array();
-    let pick = |a: (f32, Vec4, Vec4), b: (f32, Vec4, Vec4)| {
-        let m = Vec4::splat(b.0).cmpgt(Vec4::splat(a.0));
-        (larger(a.0, b.0), Vec4::select(m, b.1, a.1), Vec4::select(m, b.2, a.2))
-    };
-    let lo = pick((score[0], seed[0], value[0]), (score[1], seed[1], value[1]));
-    let hi = pick((score[2], seed[2], value[2]), (score[3], seed[3], value[3]));
-    let best = pick(lo, hi);
+    // The winner's index, by integer selects (no branch: which one wins is
+    // unpredictable), then one read of each array.
+    let i01 = usize::from(score[1] > score[0]);
+    let b01 = larger(score[0], score[1]);
+    let i23 = 2 + usize::from(score[3] > score[2]);
+    let b23 = larger(score[2], score[3]);
+    let hi = usize::from(b23 > b01).wrapping_neg();
+    let i = (i01 & !hi) | (i23 & hi);
     // An all-empty neighbourhood stays empty.
-    (larger(best.0, NO_SEED_SCORE), best.1, best.2)
+    (larger(larger(b01, b23), NO_SEED_SCORE), seed[i & 3], value[i & 3])
 }
 
 /// Each coarse texel of the rows `out` holds takes, of its children's seeds,
