@@ -751,3 +751,16 @@ fn fast_is_as_accurate_at_face_edges_as_inside() {
     assert!(fast_edge < 1.5 * fast_inside, "fast: {fast_edge:.3e} on the edges against {fast_inside:.3e} inside");
     assert!(reference_edge > 2.0 * fast_edge, "the case must tell the two apart: reference {reference_edge:.3e}, fast {fast_edge:.3e}");
 }
+
+#[test]
+fn fills_parse_by_name_and_a_bad_name_lists_them_all() {
+    for f in FillMode::ALL {
+        assert_eq!(f.name().parse::<FillMode>(), Ok(f));
+    }
+    assert_eq!(FillMode::ALL[0], FillMode::default());
+    let msg = "nearest".parse::<FillMode>().expect_err("no such fill").to_string();
+    assert!(msg.starts_with("no fill `nearest`"), "{msg}");
+    for f in FillMode::ALL {
+        assert!(msg.contains(f.name()), "{msg} does not list {}", f.name());
+    }
+}

@@ -35,14 +35,6 @@ enum ComposerArg {
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
-enum FillArg {
-    Pyramid,
-    Local,
-    Exact,
-    Geometric,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
 enum ReliabilityArg {
     Paper,
     PoseSensitivity,
@@ -101,8 +93,8 @@ struct PolicyArgs {
     /// slower still) or geometric (the exact fill, then each hole the geometric mean of the reached texels round
     /// it where darker, its light kept in the brighter of them: lower log error, the same energy; the default of
     /// unwrap and demo, whose views are still; docs/results.md).
-    #[arg(long, value_enum)]
-    fill: Option<FillArg>,
+    #[arg(long)]
+    fill: Option<FillMode>,
     /// How the samples reaching a texel are averaged: linear (the paper's) or log (log radiance, each block's
     /// energy kept: lower log error where views overlap, about three times the composition time; docs/results.md).
     #[arg(long)]
@@ -201,12 +193,7 @@ impl PolicyArgs {
             };
         }
         if let Some(v) = self.fill {
-            p.fill = match v {
-                FillArg::Pyramid => FillMode::Pyramid,
-                FillArg::Local => FillMode::Local,
-                FillArg::Exact => FillMode::Exact,
-                FillArg::Geometric => FillMode::Geometric,
-            };
+            p.fill = v;
         }
         if let Some(v) = self.blend {
             p.blend = v;

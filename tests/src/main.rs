@@ -129,19 +129,6 @@ fn parse_offset(s: &str) -> std::result::Result<f32, String> {
     }
 }
 
-/// The fast composer's fill (`--fill`).
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum FillArg {
-    /// The pyramid of nearest seeds; a hole beside reached texels takes the nearest of them.
-    Pyramid,
-    /// A search of the nearest reached texels first.
-    Local,
-    /// The reference's nearest-sample fill, exactly.
-    Exact,
-    /// The exact fill, then each hole the geometric mean round it where darker, its light kept in the brighter texels.
-    Geometric,
-}
-
 /// A sample order by its name (`--order`).
 /// A capture kind for `--captures`: HDR, 8-bit or mixed.
 fn parse_capture(s: &str) -> std::result::Result<CaptureKind, String> {
@@ -269,9 +256,12 @@ enum Command {
         /// stop 31 the tables had none: add `--detail-radius 0` to their commands); 0: none.
         #[arg(long)]
         detail_radius: Option<f32>,
-        /// The fast composer's fill: geometric (unwrap's, the default), pyramid (the presets'), local or exact.
-        #[arg(long, value_enum)]
-        fill: Option<FillArg>,
+        /// The fast composer's fill: geometric (unwrap's, the default: the exact fill, then each hole the geometric
+        /// mean round it where darker, its light kept in the brighter texels), pyramid (the presets': a pyramid of
+        /// nearest seeds, a hole beside reached texels taking the nearest of them), local (a search of the nearest
+        /// reached texels first) or exact (the reference's nearest-sample fill, exactly).
+        #[arg(long)]
+        fill: Option<gleam_core::compose::FillMode>,
         /// How the samples reaching a texel are averaged, both composers: linear (the default) or log.
         #[arg(long)]
         blend: Option<Blend>,
@@ -688,13 +678,7 @@ fn try_main() -> Result<()> {
             // `unwrap`'s detail radius unless asked: these are its errors.
             p.detail_radius = Some(detail_radius.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_DETAIL_RADIUS)).filter(|&r| r != 0.0);
             // `unwrap`'s fill unless asked: these are its errors.
-            p.fill = match fill {
-                None => gleam_peer::unwrap::STILL_VIEWS_FILL,
-                Some(FillArg::Pyramid) => gleam_core::compose::FillMode::Pyramid,
-                Some(FillArg::Local) => gleam_core::compose::FillMode::Local,
-                Some(FillArg::Exact) => gleam_core::compose::FillMode::Exact,
-                Some(FillArg::Geometric) => gleam_core::compose::FillMode::Geometric,
-            };
+            p.fill = fill.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_FILL);
             // `unwrap`'s order unless asked: these are its errors.
             p.order = order.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_ORDER);
             if let Some(v) = blend {

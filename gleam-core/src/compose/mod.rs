@@ -172,6 +172,9 @@ impl FillMode {
         }
     }
 
+    /// Every fill, the default first.
+    pub const ALL: [FillMode; 4] = [FillMode::Pyramid, FillMode::Local, FillMode::Exact, FillMode::Geometric];
+
     /// Its command-line name.
     #[must_use]
     pub fn name(self) -> &'static str {
@@ -181,6 +184,23 @@ impl FillMode {
             FillMode::Exact => "exact",
             FillMode::Geometric => "geometric",
         }
+    }
+}
+
+/// Why a fill's name was refused.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum FillNameError {
+    /// No fill has that name.
+    #[error("no fill `{0}`; the fills are pyramid, local, exact, geometric")]
+    Unknown(String),
+}
+
+impl std::str::FromStr for FillMode {
+    type Err = FillNameError;
+
+    /// The fill of that name ([`FillMode::name`]).
+    fn from_str(name: &str) -> Result<FillMode, FillNameError> {
+        FillMode::ALL.into_iter().find(|f| f.name() == name).ok_or_else(|| FillNameError::Unknown(name.to_string()))
     }
 }
 
