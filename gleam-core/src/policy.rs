@@ -56,8 +56,8 @@ pub struct Policy {
     /// The fast composer's radius where at most one source reaches a
     /// texel, the policy's `radius` elsewhere, with the irradiance of the
     /// composition at `radius` ([`crate::compose::detail`]); `None` (the
-    /// presets'): `radius` everywhere. `unwrap`'s still views with every
-    /// ball pixel take 1 (docs/results.md). [`crate::estimate::Estimator::estimate`]
+    /// presets'): `radius` everywhere. `unwrap`'s and `demo`'s still views
+    /// take 1, at any budget (docs/results.md). [`crate::estimate::Estimator::estimate`]
     /// with the fast composer takes it; the reference composer (the paper's
     /// algorithm) and the batch-by-batch estimate of a peer's stream do not
     /// (`gleam-peer` refuses it there).

@@ -1,6 +1,6 @@
 //! Detail where one view saw a direction, the average where views overlap,
 //! and the irradiance of the average ([`crate::policy::Policy::detail_radius`]:
-//! `unwrap`'s still views with every ball pixel).
+//! `unwrap`'s and `demo`'s still views, at any budget).
 //!
 //! A composer's radius trades two errors. One view's ball pixels are sparse
 //! on the cube (about ten texels a pixel on 128 px faces), so a radius of
@@ -52,6 +52,7 @@ use crate::sampling::{Sample, SourceId};
 use crate::sh::Sh9;
 use crate::sphere::CubeView;
 use glam::Vec3;
+use std::collections::BTreeMap;
 
 /// The bound on the irradiance ratio of a texel, both ways. The two maps
 /// hold the same samples, so their irradiance differs by a few percent
@@ -97,18 +98,17 @@ pub fn compose_detailed(
     let dense = compose(composer, samples, params, clock)?;
     let mut out = compose(composer, samples, &ComposeParams { radius: detail_radius, ..*params }, clock)?;
     let n = out.cubemap.texels.len();
-    // How many sources reach each texel alone.
-    let mut sources: Vec<SourceId> = samples.iter().map(|s| s.source).collect();
-    sources.sort_unstable();
-    sources.dedup();
+    // How many sources reach each texel alone (each source's samples
+    // gathered in one pass, in input order).
+    let mut by_source: BTreeMap<SourceId, Vec<Sample>> = BTreeMap::new();
+    for s in samples {
+        by_source.entry(s.source).or_default().push(*s);
+    }
     let mut count = vec![0u16; n];
-    let mut own = Vec::new();
     let reach_params = ComposeParams { fill: FillMode::Pyramid, ..*params };
     let mut times = [dense.times, out.times];
-    for &src in &sources {
-        own.clear();
-        own.extend(samples.iter().filter(|s| s.source == src).copied());
-        let one = compose(composer, &own, &reach_params, clock)?;
+    for own in by_source.values() {
+        let one = compose(composer, own, &reach_params, clock)?;
         for (c, &r) in count.iter_mut().zip(&one.reached) {
             *c = c.saturating_add(u16::from(r));
         }
