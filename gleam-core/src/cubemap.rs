@@ -97,22 +97,54 @@ impl Face {
 #[must_use]
 #[inline]
 pub fn try_dir_to_face(d: Vec3) -> Option<(Face, f32, f32)> {
-    let a = d.abs();
+    try_dir_to_face_point(d).map(|(face, sc, tc, _)| (face, sc, tc))
+}
+
+/// [`try_dir_to_face`], and the direction's point on the cube surface,
+/// `p = d / max |d_k|` (bit for bit `face.point(sc, tc)`: its major
+/// coordinate is exactly `±1` and the others are within `[-1, 1]`, so
+/// neither clamping nor the sign flips change them).
+///
+/// The face coordinates come from tables indexed by face, not from a match
+/// on it. Composers place every sample of every composition, and which face
+/// a sample falls on is unpredictable in the stratified order. Measured at
+/// stop 32 on SV compositions, with the matches
+/// ([`Face::coords_on_plane`], [`Face::point`]): a fifth of the mispredicted
+/// branches (callgrind's branch simulator: 54 000 a composition against
+/// 42 900 without them) and 3.5 % of the time. The ties and the arithmetic
+/// are [`Face::coords_on_plane`]'s (test
+/// `branchless_placing_matches_the_faces`).
+#[must_use]
+#[inline]
+pub(crate) fn try_dir_to_face_point(d: Vec3) -> Option<(Face, f32, f32, Vec3)> {
+    // Per face: the axis and sign of `sc` and of `tc` (`coords_on_plane`).
+    const S_AXIS: [usize; 6] = [2, 2, 0, 0, 0, 0];
+    const S_SIGN: [f32; 6] = [-1.0, 1.0, 1.0, 1.0, 1.0, -1.0];
+    const T_AXIS: [usize; 6] = [1, 1, 2, 2, 1, 1];
+    const T_SIGN: [f32; 6] = [-1.0, -1.0, 1.0, -1.0, -1.0, -1.0];
     if !d.is_finite() {
         return None;
     }
-    let (face, ma) = if a.x >= a.y && a.x >= a.z {
-        (if d.x >= 0.0 { Face::PosX } else { Face::NegX }, a.x)
+    let a = d.abs();
+    // Ties go to the lower axis (x before y before z).
+    let axis = if (a.x >= a.y) & (a.x >= a.z) {
+        0
     } else if a.y >= a.z {
-        (if d.y >= 0.0 { Face::PosY } else { Face::NegY }, a.y)
+        1
     } else {
-        (if d.z >= 0.0 { Face::PosZ } else { Face::NegZ }, a.z)
+        2
     };
+    let ma = a.to_array()[axis];
     if ma <= 0.0 {
         return None;
     }
-    let (sc, tc) = face.coords_on_plane(d / ma);
-    Some((face, sc.clamp(-1.0, 1.0), tc.clamp(-1.0, 1.0)))
+    // `d_k >= 0` takes the positive face (so does -0).
+    let f = 2 * axis + usize::from(d.to_array()[axis] < 0.0);
+    let p = d / ma;
+    let pa = p.to_array();
+    let sc = (S_SIGN[f] * pa[S_AXIS[f]]).clamp(-1.0, 1.0);
+    let tc = (T_SIGN[f] * pa[T_AXIS[f]]).clamp(-1.0, 1.0);
+    Some((Face::ALL[f], sc, tc, p))
 }
 
 /// The projection of a direction onto the cube surface `max |p_k| = 1`.
@@ -276,4 +308,63 @@ pub fn face_texel(sc: f32, tc: f32, res: usize) -> (usize, usize) {
     let i = (((sc + 1.0) * 0.5 * r) as usize).min(res - 1);
     let j = (((tc + 1.0) * 0.5 * r) as usize).min(res - 1);
     (i, j)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The face rule written with branches, as `try_dir_to_face` was before
+    /// stop 32: the oracle of the branchless one.
+    fn by_matches(d: Vec3) -> Option<(Face, f32, f32, Vec3)> {
+        let a = d.abs();
+        if !d.is_finite() {
+            return None;
+        }
+        let (face, ma) = if a.x >= a.y && a.x >= a.z {
+            (if d.x >= 0.0 { Face::PosX } else { Face::NegX }, a.x)
+        } else if a.y >= a.z {
+            (if d.y >= 0.0 { Face::PosY } else { Face::NegY }, a.y)
+        } else {
+            (if d.z >= 0.0 { Face::PosZ } else { Face::NegZ }, a.z)
+        };
+        if ma <= 0.0 {
+            return None;
+        }
+        let (sc, tc) = face.coords_on_plane(d / ma);
+        let (sc, tc) = (sc.clamp(-1.0, 1.0), tc.clamp(-1.0, 1.0));
+        Some((face, sc, tc, face.point(sc, tc)))
+    }
+
+    /// Bit for bit, signs of zero included.
+    fn same(a: Option<(Face, f32, f32, Vec3)>, b: Option<(Face, f32, f32, Vec3)>) -> bool {
+        let bits = |(f, s, t, p): (Face, f32, f32, Vec3)| (f, s.to_bits(), t.to_bits(), p.to_array().map(f32::to_bits));
+        a.map(bits) == b.map(bits)
+    }
+
+    #[test]
+    fn branchless_placing_matches_the_faces() {
+        // Axes, ties between two and three axes, signed zeros, the zero
+        // vector and non-finite input.
+        let mut cases = vec![Vec3::ZERO, Vec3::new(-0.0, 0.0, -0.0), Vec3::NAN, Vec3::new(1.0, f32::INFINITY, 0.0)];
+        for x in [-1.0f32, -0.5, -0.0, 0.0, 0.5, 1.0] {
+            for y in [-1.0f32, -0.5, -0.0, 0.0, 0.5, 1.0] {
+                for z in [-1.0f32, -0.5, -0.0, 0.0, 0.5, 1.0] {
+                    cases.push(Vec3::new(x, y, z));
+                }
+            }
+        }
+        for d in cases {
+            assert!(same(try_dir_to_face_point(d), by_matches(d)), "{d:?}: {:?} against {:?}", try_dir_to_face_point(d), by_matches(d));
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn branchless_placing_matches_the_faces_anywhere(x in -2.0f32..2.0, y in -2.0f32..2.0, z in -2.0f32..2.0) {
+            let d = Vec3::new(x, y, z);
+            prop_assert!(same(try_dir_to_face_point(d), by_matches(d)), "{:?}: {:?} against {:?}", d, try_dir_to_face_point(d), by_matches(d));
+        }
+    }
 }

@@ -1593,7 +1593,9 @@ fn seed_from_coarse(
 ) -> (Vec4, Vec4) {
     let cr = coarse.res;
     let pi = (i / 2).min(cr - 1);
-    let qi = if i % 2 == 1 { (pi + 1).min(cr - 1) } else { pi.saturating_sub(1) };
+    // The neighbour on the texel's side, chosen by index rather than by a
+    // branch: the parity of the next texel without a seed is unpredictable.
+    let qi = [pi.saturating_sub(1), (pi + 1).min(cr - 1)][i % 2];
     let CoarseRows { seed: [ps, qs], value: [pv, qv] } = rows;
     let (mut best, mut seed, mut value) = nearest_of(d, [ps[pi], ps[qi], qs[pi], qs[qi]], [pv[pi], pv[qi], qv[pi], qv[qi]]);
     if j == 0 || j == fr - 1 || i == 0 || i == fr - 1 {

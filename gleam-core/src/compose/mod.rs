@@ -50,7 +50,7 @@ pub mod plan;
 pub mod reference;
 
 use crate::clock::{Clock, StageTimes};
-use crate::cubemap::{try_dir_to_face, Cubemap, Face};
+use crate::cubemap::{try_dir_to_face_point, Cubemap, Face};
 use crate::sampling::Sample;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
@@ -384,9 +384,9 @@ pub(crate) struct Placed {
 
 #[inline]
 pub(crate) fn place(dir: Vec3, res: usize) -> Option<Placed> {
-    let (face, sc, tc) = try_dir_to_face(dir)?;
+    let (face, sc, tc, cube) = try_dir_to_face_point(dir)?;
     let r = res as f32;
-    Some(Placed { face, px: (sc + 1.0) * 0.5 * r, py: (tc + 1.0) * 0.5 * r, cube: face.point(sc, tc) })
+    Some(Placed { face, px: (sc + 1.0) * 0.5 * r, py: (tc + 1.0) * 0.5 * r, cube })
 }
 
 /// `floor(x)`, exactly, for finite `|x| < 2^31`, without a libm call:
