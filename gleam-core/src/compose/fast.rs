@@ -590,10 +590,8 @@ fn splat_face_small<S: Sink>(sink: &mut S, s: &Splat, at: &SplatAt, res: usize, 
     // Rows `iy + dj` on the face.
     for dj in (-2).max(-iy)..=2.min(res_i - 1 - iy) {
         let j = iy + dj;
+        // A row beyond the radius has no column within it (`m == 0`).
         let dy = (dj as f32 + 0.5 - fy).abs();
-        if dy > radius {
-            continue;
-        }
         let d4 = dx4 + Vec4::splat(dy);
         let d5 = dx5 + dy;
         let m = (d4.cmple(Vec4::splat(radius)).bitmask() | (u32::from(d5 <= radius) << 4)) & on_face;
