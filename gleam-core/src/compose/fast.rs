@@ -1346,11 +1346,14 @@ impl FastComposer {
                 self.nearest.srcs.push(super::nearest::Src::new(s, r));
             }
             if let Some(p) = place(s.dir, res) {
-                let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
-                self.order.push(((key as u64) << 32) | self.placed.len() as u64);
                 self.placed.push(Splat { p, r, radiance: s.radiance });
             }
         }
+        self.order.extend(self.placed.iter().enumerate().map(|(n, s)| {
+            let p = &s.p;
+            let key = (p.face as usize * res + (p.py as usize).min(res - 1)) * res + (p.px as usize).min(res - 1);
+            ((key as u64) << 32) | n as u64
+        }));
         radix_sort_by_texel(&mut self.order, &mut self.order_tmp, 6 * res * res);
         self.sorted.clear();
         self.sorted.extend(self.order.iter().map(|&o| self.placed[(o & 0xffff_ffff) as usize]));
