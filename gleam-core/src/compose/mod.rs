@@ -108,11 +108,17 @@ impl Blend {
     }
 }
 
+/// The command-line names of `all`, comma-separated: what a refused name's
+/// error lists (from the list itself, so a new variant cannot be missing).
+fn names_of<T: Copy>(all: &[T], name: fn(T) -> &'static str) -> String {
+    all.iter().map(|&t| name(t)).collect::<Vec<_>>().join(", ")
+}
+
 /// Why a blend's name was refused.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum BlendNameError {
     /// No blend has that name.
-    #[error("no blend `{0}`; the blends are linear, log")]
+    #[error("no blend `{0}`; the blends are {names}", names = names_of(&Blend::ALL, Blend::name))]
     Unknown(String),
 }
 
@@ -191,7 +197,7 @@ impl FillMode {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum FillNameError {
     /// No fill has that name.
-    #[error("no fill `{0}`; the fills are pyramid, local, exact, geometric")]
+    #[error("no fill `{0}`; the fills are {names}", names = names_of(&FillMode::ALL, FillMode::name))]
     Unknown(String),
 }
 
