@@ -76,6 +76,29 @@ pub fn auto_exposure(env: &EquirectMap) -> f64 {
     }
 }
 
+/// `map` turned about +Y by whole columns: each pixel moves `columns`
+/// columns to the right (`u` grows by `columns / width`, wrapping: a turn
+/// by `-2 pi columns / width` about +Y, right-handed), so the
+/// light keeps its values and solid angles exactly, no resampling; `columns`
+/// must be below the map's width. It moves the map's content against the
+/// cube's faces and the ring of views, so that the composers' figures can be
+/// compared over placements (`estimator-error --yaw-shifts`).
+#[must_use]
+pub fn yaw_shifted(map: &EquirectMap, columns: usize) -> EquirectMap {
+    let w = map.width;
+    if w == 0 {
+        return map.clone();
+    }
+    let mut pixels = Vec::with_capacity(map.pixels.len());
+    for row in map.pixels.chunks(w) {
+        // Pixel i of the new row is pixel (i - columns) mod w of the old one.
+        let k = columns % w;
+        pixels.extend_from_slice(&row[w - k..]);
+        pixels.extend_from_slice(&row[..w - k]);
+    }
+    EquirectMap { width: map.width, height: map.height, pixels }
+}
+
 /// Rays a pixel side on the ball in [`render_views`] (each pixel averages
 /// `SUPERSAMPLE²` rays over its footprint). 16 since stop 26: with 4 the
 /// mean over a rim pixel's footprint was not converged where the light

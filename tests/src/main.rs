@@ -10,7 +10,7 @@ use gleam_core::policy::Policy;
 use gleam_core::reliability::Reliability;
 use gleam_core::sampling::SampleOrder;
 use gleam_core::view::{MAX_EXPOSURE, MIN_EXPOSURE};
-use gleam_sim::eval::{evaluate, render_views_with, CaptureKind, PlainVariants, Row, SUPERSAMPLE};
+use gleam_sim::eval::{evaluate, render_views_with, yaw_shifted, CaptureKind, PlainVariants, Row, SUPERSAMPLE};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
@@ -291,6 +291,12 @@ enum Command {
         /// exposure).
         #[arg(long, value_delimiter = ',', default_value = "HDR,8-bit", value_parser = parse_capture)]
         captures: Vec<CaptureKind>,
+        /// Turn each map about the vertical by these numbers of columns (each below the map's width; 0: as
+        /// stored) and evaluate every turn: the light's placement against the cube's faces and the ring of views
+        /// changes, its values do not. A turned map's rows are named `MAP+COLUMNS`; with more than one turn the
+        /// output ends with the fast composer against the reference over all of them.
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        yaw_shifts: Vec<usize>,
         /// Also write every row as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -379,6 +385,43 @@ fn summary(rows: &[Row], views: &[usize]) -> String {
                     sel.len()
                 ));
             }
+        }
+    }
+    s
+}
+
+/// The fast composer's errors against the reference's, configuration by
+/// configuration (`rows` in chunks of `per`: plain, reference, fast, ...),
+/// per capture kind and over all: how many are higher, the largest excess,
+/// and the mean of `fast / reference - 1` with two standard errors of that
+/// mean (the configurations treated as independent samples: they are not
+/// quite, the same map recurs in several).
+fn fast_against_reference(rows: &[Row], per: usize) -> String {
+    let mut s = String::from(
+        "fast against reference (each configuration: fast / reference - 1)\n\n| capture | figure | configurations | fast higher | fast lower | largest excess | mean | ± 2 standard errors |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    type Figure = fn(&Row) -> f32;
+    let figures: [(&str, Figure); 2] = [("log RMSE", |r| r.error.log_rmse), ("SH irr. max rel", |r| r.error.sh_max_rel)];
+    for (label, kind) in CaptureKind::ALL.iter().map(|k| (k.name(), Some(*k))).chain([("all", None)]) {
+        let sel: Vec<&[Row]> = rows.chunks(per).filter(|c| kind.is_none_or(|k| c[0].capture == k)).collect();
+        if sel.is_empty() {
+            continue;
+        }
+        for (name, f) in figures {
+            let d: Vec<f64> = sel.iter().map(|c| f64::from(f(&c[2])) / f64::from(f(&c[1])) - 1.0).filter(|v| v.is_finite()).collect();
+            let n = d.len() as f64;
+            let mean = d.iter().sum::<f64>() / n;
+            let var = d.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+            let higher = d.iter().filter(|&&v| v > 0.0).count();
+            let lower = d.iter().filter(|&&v| v < 0.0).count();
+            let worst = d.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            s.push_str(&format!(
+                "| {label} | {name} | {} | {higher} | {lower} | {:+.2} % | {:+.3} % | {:.3} % |\n",
+                d.len(),
+                worst * 100.0,
+                mean * 100.0,
+                2.0 * (var / n).sqrt() * 100.0
+            ));
         }
     }
     s
@@ -660,6 +703,7 @@ fn try_main() -> Result<()> {
             plain_footprint,
             cmp_width,
             captures,
+            yaw_shifts,
             json,
         } => {
             let mut p = Policy::preset(&policy)?;
@@ -693,14 +737,24 @@ fn try_main() -> Result<()> {
             p.validate()?;
             let mut rows = Vec::new();
             for name in &maps {
-                let (truth, map) = load_at(&maps_dir, name, cmp_width)?;
-                for &n in &views {
-                    for &kind in &captures {
-                        let v = render_views_with(&map, n, kind, None, 1, rays);
-                        let variants = PlainVariants { offset: plain_offset, footprint: plain_footprint, rays };
-                        let r = evaluate(name, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast], variants)?;
-                        eprint!(".");
-                        rows.extend(r);
+                let path = maps_dir.join(format!("{name}.exr"));
+                let (stored, _) = gleam_peer::files::read_env_map(&path).with_context(|| format!("loading map `{name}`"))?;
+                for &shift in &yaw_shifts {
+                    if shift >= stored.width {
+                        anyhow::bail!("--yaw-shifts: {shift} columns is not below the width of map `{name}` ({})", stored.width);
+                    }
+                    let map = yaw_shifted(&stored, shift);
+                    let truth =
+                        GroundTruth::new(map.clone(), cmp_width).with_context(|| format!("map `{name}` turned by {shift} columns"))?;
+                    let label = if shift == 0 { name.clone() } else { format!("{name}+{shift}") };
+                    for &n in &views {
+                        for &kind in &captures {
+                            let v = render_views_with(&map, n, kind, None, 1, rays);
+                            let variants = PlainVariants { offset: plain_offset, footprint: plain_footprint, rays };
+                            let r = evaluate(&label, &truth, &v, kind, &p, &[ComposerKind::Reference, ComposerKind::Fast], variants)?;
+                            eprint!(".");
+                            rows.extend(r);
+                        }
                     }
                 }
             }
@@ -741,6 +795,10 @@ fn try_main() -> Result<()> {
             }
             println!();
             print!("{}", summary(&rows, &views));
+            if yaw_shifts.len() > 1 {
+                println!();
+                print!("{}", fast_against_reference(&rows, per));
+            }
             if let Some(path) = json {
                 std::fs::write(&path, serde_json::to_string_pretty(&rows)?).with_context(|| format!("writing {}", path.display()))?;
             }

@@ -70,3 +70,22 @@ fn bad_classroom_arguments_are_refused_by_name() {
         assert!(text.contains(want) && !text.contains("panicked"), "{args:?}: expected `{want}` in: {text}");
     }
 }
+
+/// `estimator-error --yaw-shifts` evaluates each turn of the map under its
+/// own name and ends with the fast composer against the reference over all
+/// of them; a turn not below the map's width is refused, naming it.
+#[test]
+fn estimator_error_turns_the_map() {
+    let t = tempfile::tempdir().expect("tempdir");
+    std::fs::write(t.path().join("room.exr"), gleam_peer::DEFAULT_ENV_EXR).expect("write map");
+    let dir = t.path().to_str().expect("utf8");
+    let base = ["estimator-error", "--maps-dir", dir, "--maps", "room", "--views", "1", "--captures", "HDR", "--rays", "1"];
+    let o = sim(&[&base[..], &["--yaw-shifts", "0,37"]].concat());
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("| room | 1 | HDR | fast |") && text.contains("| room+37 | 1 | HDR | fast |"), "{text}");
+    assert!(text.contains("fast against reference") && text.contains("| all | SH irr. max rel | 2 |"), "{text}");
+    let o = sim(&[&base[..], &["--yaw-shifts", "0,100000"]].concat());
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(!o.status.success() && text.contains("--yaw-shifts: 100000 columns is not below the width of map `room`"), "{text}");
+}

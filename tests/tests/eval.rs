@@ -2,9 +2,10 @@
 
 use gleam_core::baseline::plain_unwrap;
 use gleam_core::compose::ComposerKind;
+use gleam_core::glam::{Quat, Vec3};
 use gleam_core::metrics::GroundTruth;
 use gleam_core::policy::Policy;
-use gleam_sim::eval::{log_error_by_cell, render_views, CaptureKind};
+use gleam_sim::eval::{log_error_by_cell, render_views, yaw_shifted, CaptureKind};
 
 /// The bins' parts of the squared log RMSE sum to the square of the log RMSE
 /// that `gleam_core::metrics` gives, for the plain unwrap and for the
@@ -101,4 +102,39 @@ fn views_of_different_exposure_keep_the_hdr_views_light() {
     let (w, o) = (truth.evaluate_cubemap(&with_rule.cubemap).sh_max_rel, truth.evaluate_cubemap(&without.cubemap).sh_max_rel);
     println!("SH irradiance max rel: with the rule {w:.4}, without {o:.4}, plain unwrap {plain:.4}");
     assert!(w < plain && w < o, "SH irradiance max rel: with the rule {w}, without {o}, plain unwrap {plain}");
+}
+
+/// The direction of pixel `(i, j)`'s centre by the conventions
+/// (`docs/conventions.md`: `u = 0.5 + atan2(x, -z) / (2 pi)`, `v = acos(y) / pi`),
+/// written out here apart from the code under test.
+fn pixel_dir(i: usize, j: usize, w: usize, h: usize) -> Vec3 {
+    let phi = ((i as f64 + 0.5) / w as f64 - 0.5) * std::f64::consts::TAU;
+    let theta = (j as f64 + 0.5) / h as f64 * std::f64::consts::PI;
+    Vec3::new((theta.sin() * phi.sin()) as f32, theta.cos() as f32, (-theta.sin() * phi.cos()) as f32)
+}
+
+/// A map turned by `k` columns holds each pixel `k` columns to the right
+/// (wrapping), which is the stored map turned by `-2 pi k / W` about +Y: a
+/// marked pixel's direction, rotated by that quaternion, is the direction
+/// of the pixel that holds it after the turn. Its mean (every row keeps
+/// its pixels) is unchanged, and a turn by 0 is the map itself.
+#[test]
+fn a_yaw_shift_turns_the_map_about_the_vertical() {
+    let (w, h) = (64, 32);
+    let mut map = gleam_core::sphere::EquirectMap::filled(w, h, Vec3::splat(0.5));
+    let (mi, mj) = (60, 9);
+    map.pixels[mj * w + mi] = Vec3::new(9.0, 2.0, 1.0);
+    map.pixels[20 * w + 3] = Vec3::new(0.0, 4.0, 0.0);
+    assert_eq!(yaw_shifted(&map, 0).pixels, map.pixels);
+    for k in [1, 7, 31, 63] {
+        let t = yaw_shifted(&map, k);
+        assert_eq!((t.width, t.height), (w, h));
+        let ni = (mi + k) % w;
+        assert_eq!(t.pixels[mj * w + ni], Vec3::new(9.0, 2.0, 1.0), "turn {k}");
+        assert_eq!(t.pixels[20 * w + (3 + k) % w], Vec3::new(0.0, 4.0, 0.0), "turn {k}");
+        let turned = Quat::from_rotation_y(-std::f32::consts::TAU * k as f32 / w as f32) * pixel_dir(mi, mj, w, h);
+        let held = pixel_dir(ni, mj, w, h);
+        assert!(turned.angle_between(held) < 1e-4, "turn {k}: {turned} against {held}");
+        assert!((t.mean() - map.mean()).length() < 1e-6, "turn {k}: mean {} against {}", t.mean(), map.mean());
+    }
 }
