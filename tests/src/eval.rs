@@ -80,7 +80,7 @@ pub fn auto_exposure(env: &EquirectMap) -> f64 {
 /// columns to the right (`u` grows by `columns / width`, wrapping: a turn
 /// by `-2 pi columns / width` about +Y, right-handed), so the
 /// light keeps its values and solid angles exactly, no resampling; `columns`
-/// must be below the map's width. It moves the map's content against the
+/// is taken modulo the map's width. It moves the map's content against the
 /// cube's faces and the ring of views, so that the composers' figures can be
 /// compared over placements (`estimator-error --yaw-shifts`).
 #[must_use]
@@ -89,10 +89,10 @@ pub fn yaw_shifted(map: &EquirectMap, columns: usize) -> EquirectMap {
     if w == 0 {
         return map.clone();
     }
+    // Pixel i of a new row is pixel (i - k) mod w of the old one.
+    let k = columns % w;
     let mut pixels = Vec::with_capacity(map.pixels.len());
     for row in map.pixels.chunks(w) {
-        // Pixel i of the new row is pixel (i - columns) mod w of the old one.
-        let k = columns % w;
         pixels.extend_from_slice(&row[w - k..]);
         pixels.extend_from_slice(&row[..w - k]);
     }

@@ -335,9 +335,15 @@ fn load_all<'a>(maps_dir: &Path, maps: &'a [String]) -> Result<Vec<(&'a String, 
 
 /// Map `name` and its ground truth at comparison width `width`.
 fn load_at(maps_dir: &Path, name: &str, width: usize) -> Result<(GroundTruth, gleam_core::sphere::EquirectMap)> {
+    let map = read_map(maps_dir, name)?;
+    Ok((GroundTruth::new(map.clone(), width)?, map))
+}
+
+/// Map `name` (`maps_dir/name.exr`) as stored.
+fn read_map(maps_dir: &Path, name: &str) -> Result<gleam_core::sphere::EquirectMap> {
     let path = maps_dir.join(format!("{name}.exr"));
     let (map, _) = gleam_peer::files::read_env_map(&path).with_context(|| format!("loading map `{name}`"))?;
-    Ok((GroundTruth::new(map.clone(), width)?, map))
+    Ok(map)
 }
 
 fn table(rows: &[Row]) -> String {
@@ -415,9 +421,11 @@ fn fast_against_reference(rows: &[Row], per: usize) -> String {
             let higher = d.iter().filter(|&&v| v > 0.0).count();
             let lower = d.iter().filter(|&&v| v < 0.0).count();
             let worst = d.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            // A ratio that is not finite (the reference's figure 0) is left out, and said.
+            let left_out = sel.len() - d.len();
+            let count = if left_out == 0 { d.len().to_string() } else { format!("{} ({left_out} left out: reference 0)", d.len()) };
             s.push_str(&format!(
-                "| {label} | {name} | {} | {higher} | {lower} | {:+.2} % | {:+.3} % | {:.3} % |\n",
-                d.len(),
+                "| {label} | {name} | {count} | {higher} | {lower} | {:+.2} % | {:+.3} % | {:.3} % |\n",
                 worst * 100.0,
                 mean * 100.0,
                 2.0 * (var / n).sqrt() * 100.0
@@ -737,8 +745,7 @@ fn try_main() -> Result<()> {
             p.validate()?;
             let mut rows = Vec::new();
             for name in &maps {
-                let path = maps_dir.join(format!("{name}.exr"));
-                let (stored, _) = gleam_peer::files::read_env_map(&path).with_context(|| format!("loading map `{name}`"))?;
+                let stored = read_map(&maps_dir, name)?;
                 for &shift in &yaw_shifts {
                     if shift >= stored.width {
                         anyhow::bail!("--yaw-shifts: {shift} columns is not below the width of map `{name}` ({})", stored.width);

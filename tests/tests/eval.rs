@@ -2,6 +2,7 @@
 
 use gleam_core::baseline::plain_unwrap;
 use gleam_core::compose::ComposerKind;
+use gleam_core::geom::equirect_to_dir;
 use gleam_core::glam::{Quat, Vec3};
 use gleam_core::metrics::GroundTruth;
 use gleam_core::policy::Policy;
@@ -104,13 +105,10 @@ fn views_of_different_exposure_keep_the_hdr_views_light() {
     assert!(w < plain && w < o, "SH irradiance max rel: with the rule {w}, without {o}, plain unwrap {plain}");
 }
 
-/// The direction of pixel `(i, j)`'s centre by the conventions
-/// (`docs/conventions.md`: `u = 0.5 + atan2(x, -z) / (2 pi)`, `v = acos(y) / pi`),
-/// written out here apart from the code under test.
+/// The direction of pixel `(i, j)`'s centre (`docs/conventions.md`; the
+/// conversion is checked against them by `geometry::equirect_convention_fixed_points`).
 fn pixel_dir(i: usize, j: usize, w: usize, h: usize) -> Vec3 {
-    let phi = ((i as f64 + 0.5) / w as f64 - 0.5) * std::f64::consts::TAU;
-    let theta = (j as f64 + 0.5) / h as f64 * std::f64::consts::PI;
-    Vec3::new((theta.sin() * phi.sin()) as f32, theta.cos() as f32, (-theta.sin() * phi.cos()) as f32)
+    equirect_to_dir((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32)
 }
 
 /// A map turned by `k` columns holds each pixel `k` columns to the right
