@@ -50,7 +50,8 @@ pub struct Estimate {
     /// The composed cubemap.
     pub composition: Composition,
     /// Its SH irradiance: the cubemap's projection, or with a
-    /// [`Policy::detail_radius`] the dense map's
+    /// [`Policy::detail_radius`] the dense map's (one source) or the
+    /// sources' blend's (more)
     /// ([`crate::compose::detail::Detailed::irradiance`]).
     pub sh: Sh9,
     /// Its dominant light (`None` when black).

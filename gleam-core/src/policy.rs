@@ -55,7 +55,8 @@ pub struct Policy {
     pub deblur: f32,
     /// The fast composer's radius where at most one source reaches a
     /// texel, the policy's `radius` elsewhere, with the irradiance of the
-    /// composition at `radius` ([`crate::compose::detail`]); `None` (the
+    /// composition at `radius` (of the blend of each source's own
+    /// composition with two or more: [`crate::compose::detail`]); `None` (the
     /// presets'): `radius` everywhere. `unwrap`'s and `demo`'s still views
     /// take 1, at any budget (docs/results.md). [`crate::estimate::Estimator::estimate`]
     /// with the fast composer takes it; the reference composer (the paper's

@@ -6,7 +6,7 @@ mod common;
 
 use common::sample;
 use gleam_core::clock::NoClock;
-use gleam_core::compose::detail::{compose_detailed, irradiance_ratio, RATIO_BOUND};
+use gleam_core::compose::detail::{compose_detailed, irradiance_ratio, BLEND_BLOCK, RATIO_BOUND};
 use gleam_core::compose::fast::FastComposer;
 use gleam_core::compose::{Blend, ComposeParams, Composer, ComposerKind, FillMode};
 use gleam_core::cubemap::CubeGeometry;
@@ -75,6 +75,52 @@ fn by_the_rule(s: &[Sample], p: &ComposeParams, detail: f32) -> Vec<Vec3> {
     mixed.texels.iter().zip(&g.dirs).map(|(&t, &d)| t * irradiance_ratio(ed.irradiance(d), em.irradiance(d))).collect()
 }
 
+/// `E_B`, written again from the module's docs: each source's own map
+/// (the policy's fill) and reliability map (the pyramid fill), blended by
+/// reliability in the blocks of `BLEND_BLOCK` texels its samples reached,
+/// the dense map elsewhere, projected.
+fn blend_by_the_rule(s: &[Sample], p: &ComposeParams) -> Sh9 {
+    let mut c = FastComposer::default();
+    let dense = c.compose(s, p, &mut NoClock).expect("dense");
+    let n = dense.cubemap.texels.len();
+    let (mut num, mut den) = (vec![gleam_core::glam::DVec3::ZERO; n], vec![0.0f64; n]);
+    let mut sources: Vec<u32> = s.iter().map(|x| x.source).collect();
+    sources.sort_unstable();
+    sources.dedup();
+    let res = p.face_res;
+    let block = |f: usize, j: usize, i: usize| (f, j / BLEND_BLOCK, i / BLEND_BLOCK);
+    for src in sources {
+        let own: Vec<Sample> = s.iter().filter(|x| x.source == src).copied().collect();
+        let v = c.compose(&own, p, &mut NoClock).expect("own map");
+        let marks: Vec<Sample> = own.iter().map(|x| Sample { radiance: Vec3::splat(x.reliability), ..*x }).collect();
+        let r = c.compose(&marks, &ComposeParams { fill: FillMode::Pyramid, ..*p }, &mut NoClock).expect("reliability map");
+        let mut seen = std::collections::HashSet::new();
+        for f in 0..6 {
+            for j in 0..res {
+                for i in 0..res {
+                    if v.reached[(f * res + j) * res + i] {
+                        seen.insert(block(f, j, i));
+                    }
+                }
+            }
+        }
+        for f in 0..6 {
+            for j in 0..res {
+                for i in 0..res {
+                    let k = (f * res + j) * res + i;
+                    if seen.contains(&block(f, j, i)) {
+                        num[k] += f64::from(r.cubemap.texels[k].x) * v.cubemap.texels[k].as_dvec3();
+                        den[k] += f64::from(r.cubemap.texels[k].x);
+                    }
+                }
+            }
+        }
+    }
+    let texels = (0..n).map(|k| if den[k] > 0.0 { (num[k] / den[k]).as_vec3() } else { dense.cubemap.texels[k] }).collect();
+    let g = CubeGeometry::new(res);
+    Sh9::project_cube(&CubeView { map: &gleam_core::cubemap::Cubemap { res, texels }, geometry: &g })
+}
+
 #[test]
 fn the_composition_is_the_rule() {
     let dirs = fibonacci_sphere(900);
@@ -90,11 +136,17 @@ fn the_composition_is_the_rule() {
         let got = &detailed.composition;
         let want = by_the_rule(&s, &p, 1.0);
         assert_eq!(got.cubemap.texels, want, "{name}");
-        // What the samples reach is the dense composition's, and so is the
-        // irradiance: the dense map's projection, not the result's.
+        // What the samples reach is the dense composition's. The irradiance
+        // is the dense map's projection with one source, the blend's with
+        // two, not the result's.
         let dense = FastComposer::default().compose(&s, &p, &mut NoClock).expect("dense");
         let e_dense = Sh9::project_cube(&CubeView { map: &dense.cubemap, geometry: &g });
-        assert_eq!(detailed.irradiance, e_dense, "{name}");
+        if name == "one source" {
+            assert_eq!(detailed.irradiance, e_dense, "{name}");
+        } else {
+            assert_eq!(detailed.irradiance, blend_by_the_rule(&s, &p), "{name}");
+            assert_ne!(detailed.irradiance, e_dense, "the case must tell the two apart");
+        }
         assert_eq!(got.reached, dense.reached, "{name}");
         assert_eq!(got.coverage, dense.coverage, "{name}");
         assert!(got.cubemap.texels.iter().all(|t| t.is_finite() && t.min_element() >= 0.0), "{name}");
@@ -122,6 +174,51 @@ fn overlap_takes_the_dense_map_and_its_irradiance() {
         }
     }
     assert!(taken > got.reached.len() / 2, "{taken} texels reached");
+}
+
+/// Two sources that each saw one hemisphere: sky 1 above, ground 3
+/// below. Each source's own map fills the other hemisphere with its own
+/// light, so a blend of whole maps would give about 2 everywhere (an
+/// irradiance of 2 pi both ways); the blend counts a source only in the
+/// blocks it saw. The SH irradiance of a sky split at the horizon is exact
+/// at the poles (the bands above 2 of the step add nothing there): pi
+/// above, 3 pi below; blocks across the horizon, which both saw, mix the
+/// two within 8 texels of it.
+#[test]
+fn a_source_counts_only_where_it_saw() {
+    let dirs = fibonacci_sphere(6000);
+    let mut s: Vec<Sample> = dirs.iter().filter(|d| d.y > 0.02).map(|&d| sample(d, Vec3::ONE)).collect();
+    s.extend(dirs.iter().filter(|d| d.y < -0.02).map(|&d| Sample { source: 1, ..sample(d, Vec3::splat(3.0)) }));
+    let p = ComposeParams { face_res: 64, ..params() };
+    let g = CubeGeometry::new(p.face_res);
+    let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+    let pi = std::f32::consts::PI;
+    let (up, down) = (got.irradiance.irradiance(Vec3::Y).y, got.irradiance.irradiance(Vec3::NEG_Y).y);
+    println!("irradiance up {up:.4} (pi {pi:.4}), down {down:.4} (3 pi {:.4})", 3.0 * pi);
+    assert!((up / pi - 1.0).abs() < 0.1, "up {up} against pi");
+    assert!((down / (3.0 * pi) - 1.0).abs() < 0.1, "down {down} against 3 pi");
+}
+
+/// Views of different exposure: where the bound rule leaves a source's
+/// clipped samples out, the estimate's irradiance is the dense map's (of
+/// the samples the rule keeps), not the blend's.
+#[test]
+fn where_the_rule_leaves_samples_out_the_irradiance_is_the_dense_maps() {
+    let dirs = fibonacci_sphere(700);
+    let p = params();
+    let mut s = samples(&dirs, 0);
+    let offset = Vec3::new(0.09, 0.05, -0.07);
+    s.extend(dirs.iter().map(|&d| Sample { source: 1, clipped: d.y > 0.5, ..samples(&[(d + offset).normalize()], 1)[0] }));
+    let (kept, out) = gleam_core::compose::bound::apply(&s, RES, p.radius);
+    assert!(out > 0, "the case must have samples left out");
+    let g = CubeGeometry::new(RES);
+    let got = compose_detailed(&mut FastComposer::default(), &s, &p, 1.0, &g, &mut NoClock).expect("compose");
+    let dense = FastComposer::default().compose(&kept, &p, &mut NoClock).expect("dense");
+    assert_eq!(got.irradiance, Sh9::project_cube(&CubeView { map: &dense.cubemap, geometry: &g }));
+    // Without the clipped flags nothing is left out, and the blend is taken.
+    let unflagged: Vec<Sample> = s.iter().map(|x| Sample { clipped: false, ..*x }).collect();
+    let got = compose_detailed(&mut FastComposer::default(), &unflagged, &p, 1.0, &g, &mut NoClock).expect("compose");
+    assert_eq!(got.irradiance, blend_by_the_rule(&unflagged, &p));
 }
 
 #[test]

@@ -69,7 +69,7 @@ struct PolicyArgs {
     #[arg(long, allow_negative_numbers = true)]
     radius: Option<f32>,
     /// The fast composer's radius where at most one view reaches a texel, in texels, with the irradiance of the
-    /// --radius composition, which is also the SH; 0: none (the presets', and a peer's stream). `unwrap` and `demo`
+    /// --radius composition (with two views or more, of the blend of each view's own), which is also the SH; 0: none (the presets', and a peer's stream). `unwrap` and `demo`
     /// take 1 (any policy or budget): the nearest pixel where one view saw, the average where views overlap
     /// (docs/results.md).
     #[arg(long, allow_negative_numbers = true)]

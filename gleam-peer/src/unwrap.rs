@@ -44,8 +44,9 @@ pub const STILL_VIEWS_FILL: FillMode = FillMode::Geometric;
 /// The detail radius ([`gleam_core::policy::Policy::detail_radius`]) `unwrap`
 /// (and `demo`) take unless `--detail-radius` is given: where one view alone
 /// reaches a texel its nearest pixel (radius 1), where views overlap the
-/// average over the policy's radius, with that average's irradiance, which
-/// is also the estimate's SH. On the estimator issue's six maps with every
+/// average over the policy's radius, with that average's irradiance (with
+/// two views or more, the irradiance of the blend of each view's own
+/// composition, since stop 35), which is also the estimate's SH. On the estimator issue's six maps with every
 /// ball pixel it took every configuration below the plain unwrap on both
 /// log and SH error (one above on log error without it: hall with one HDR
 /// view) and lowered fast's mean log error at every view count, the SH

@@ -136,3 +136,37 @@ fn a_yaw_shift_turns_the_map_about_the_vertical() {
         assert!((t.mean() - map.mean()).length() < 1e-6, "turn {k}: mean {} against {}", t.mean(), map.mean());
     }
 }
+
+/// Four HDR views of workshop turned by 73 columns, every ball pixel, as
+/// `unwrap` takes still views: composing the views' samples together put
+/// more light beside two small lamps than any view alone (SH irradiance
+/// error 0.053 against the plain unwrap's 0.024, docs/results.md), which
+/// the estimate's SH now takes from the blend of the views' own maps
+/// (`gleam_core::compose::detail`). Checked against the plain unwrap of the
+/// same views, computed apart from the pixels, and against the true
+/// irradiance's mean (the DC term within 1 %).
+#[test]
+fn the_views_blend_keeps_the_lamps_light_out_of_the_irradiance() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/envmaps/workshop.exr");
+    let Ok((stored, _)) = gleam_peer::files::read_env_map(&path) else {
+        eprintln!("skipping: {} is not present", path.display());
+        return;
+    };
+    let env = yaw_shifted(&stored, 73);
+    let truth = GroundTruth::new(env.clone(), 64).expect("truth");
+    let views = gleam_sim::eval::render_views_with(&env, 4, CaptureKind::Hdr, None, 1, 16);
+    let mut p = Policy::preset("SV").expect("preset");
+    p.samples_per_list = gleam_peer::unwrap::STILL_VIEWS_BUDGET;
+    p.detail_radius = Some(gleam_peer::unwrap::STILL_VIEWS_DETAIL_RADIUS);
+    p.fill = gleam_peer::unwrap::STILL_VIEWS_FILL;
+    p.order = gleam_peer::unwrap::STILL_VIEWS_ORDER;
+    let (est, _, _, _) = gleam_peer::unwrap::estimate_views(&views, &p, ComposerKind::Fast).expect("estimate");
+    let e = truth.evaluate_estimate(&est);
+    let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
+    let plain = truth.evaluate_reduced(&plain_unwrap(&pairs, 64));
+    let dc = |sh: &gleam_core::sh::Sh9| gleam_core::geom::luminance(sh.coeffs[0]);
+    let rel_dc = dc(&est.sh) / dc(&gleam_core::sh::Sh9::project(&env)) - 1.0;
+    println!("SH irradiance max rel {:.4} (plain unwrap {:.4}); DC {:+.3} %", e.sh_max_rel, plain.sh_max_rel, 100.0 * rel_dc);
+    assert!(e.sh_max_rel <= plain.sh_max_rel, "SH irradiance max rel {} above the plain unwrap's {}", e.sh_max_rel, plain.sh_max_rel);
+    assert!(rel_dc.abs() < 0.01, "the estimate's DC is {:+.3} % off the truth's", 100.0 * rel_dc);
+}
