@@ -62,7 +62,10 @@
 //! no sharpness weight, no deblurring and the exact fill, so which step of
 //! the joint composition makes it is not known. Each view alone keeps its
 //! light to about 1 %, and a blend whose weights vary smoothly over the
-//! sphere (the reliability, not where each sample fell) keeps it too. The
+//! sphere (the reliability, not where each sample fell) keeps it too. Over
+//! 24 configurations of four views the joint map's energy is off by 0.60 %
+//! rms, about one view's 0.54 %, the mean of the four views' by 0.23 %: an
+//! error that more views do not shrink in the joint map, and the blend does. The
 //! block mask keeps a source's fill out of where it saw nothing (two
 //! sources that each saw one hemisphere: test
 //! `a_source_counts_only_where_it_saw`); it measured about the same as no
