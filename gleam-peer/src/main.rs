@@ -152,9 +152,7 @@ impl PolicyArgs {
     fn build(&self, still: bool) -> Result<(Policy, ComposerKind)> {
         let mut p = Policy::preset(self.policy.as_deref().unwrap_or("SV"))?;
         if still {
-            p.order = unwrap::STILL_VIEWS_ORDER;
-            p.fill = unwrap::STILL_VIEWS_FILL;
-            p.detail_radius = Some(unwrap::STILL_VIEWS_DETAIL_RADIUS);
+            p = unwrap::for_still_views(p);
             if self.policy.is_none() && self.samples.is_none() {
                 p.samples_per_list = unwrap::STILL_VIEWS_BUDGET;
             }

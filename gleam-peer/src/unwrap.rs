@@ -46,8 +46,8 @@ pub const STILL_VIEWS_FILL: FillMode = FillMode::Geometric;
 /// reaches a texel its nearest pixel (radius 1), where views overlap the
 /// average over the policy's radius, with that average's irradiance (with
 /// two views or more, the irradiance of the blend of each view's own
-/// composition, since stop 35), which is also the estimate's SH. On the estimator issue's six maps with every
-/// ball pixel it took every configuration below the plain unwrap on both
+/// composition, since stop 35), which is also the estimate's SH. On the
+/// estimator issue's six maps with every ball pixel it took every configuration below the plain unwrap on both
 /// log and SH error (one above on log error without it: hall with one HDR
 /// view) and lowered fast's mean log error at every view count, the SH
 /// error unchanged (docs/results.md, "Detail where one view saw, the average
@@ -67,6 +67,15 @@ pub const STILL_VIEWS_DETAIL_RADIUS: f32 = 1.0;
 /// (docs/results.md, "Ground-truth error of `unwrap`"). The reference
 /// composer's search over all samples grows with their number.
 pub const STILL_VIEWS_BUDGET: usize = 10_000_000;
+
+/// `policy` with `unwrap`'s (and `demo`'s) settings for still views:
+/// [`STILL_VIEWS_ORDER`], [`STILL_VIEWS_FILL`] and
+/// [`STILL_VIEWS_DETAIL_RADIUS`]. The budget stays the caller's
+/// ([`STILL_VIEWS_BUDGET`] when neither a policy nor a budget is asked).
+#[must_use]
+pub fn for_still_views(policy: Policy) -> Policy {
+    Policy { order: STILL_VIEWS_ORDER, fill: STILL_VIEWS_FILL, detail_radius: Some(STILL_VIEWS_DETAIL_RADIUS), ..policy }
+}
 
 /// What `unwrap` was asked to do.
 #[derive(Debug, Clone)]

@@ -714,7 +714,8 @@ fn try_main() -> Result<()> {
             yaw_shifts,
             json,
         } => {
-            let mut p = Policy::preset(&policy)?;
+            // `unwrap`'s settings for still views unless asked: these are its errors.
+            let mut p = gleam_peer::unwrap::for_still_views(Policy::preset(&policy)?);
             if let Some(v) = face_res {
                 p.face_res = v;
             }
@@ -727,12 +728,15 @@ fn try_main() -> Result<()> {
             if let Some(v) = radius {
                 p.radius = v;
             }
-            // `unwrap`'s detail radius unless asked: these are its errors.
-            p.detail_radius = Some(detail_radius.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_DETAIL_RADIUS)).filter(|&r| r != 0.0);
-            // `unwrap`'s fill unless asked: these are its errors.
-            p.fill = fill.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_FILL);
-            // `unwrap`'s order unless asked: these are its errors.
-            p.order = order.unwrap_or(gleam_peer::unwrap::STILL_VIEWS_ORDER);
+            if let Some(r) = detail_radius {
+                p.detail_radius = (r != 0.0).then_some(r);
+            }
+            if let Some(v) = fill {
+                p.fill = v;
+            }
+            if let Some(v) = order {
+                p.order = v;
+            }
             if let Some(v) = blend {
                 p.blend = v;
             }
