@@ -77,6 +77,13 @@ pub fn for_still_views(policy: Policy) -> Policy {
     Policy { order: STILL_VIEWS_ORDER, fill: STILL_VIEWS_FILL, detail_radius: Some(STILL_VIEWS_DETAIL_RADIUS), ..policy }
 }
 
+/// `unwrap`'s (and `demo`'s) policy when no option changes it: SV's
+/// settings for still views ([`for_still_views`]) with every ball pixel
+/// ([`STILL_VIEWS_BUDGET`]). For programs that measure what `unwrap` does.
+pub fn still_views_default() -> Result<Policy, PolicyError> {
+    Ok(Policy { samples_per_list: STILL_VIEWS_BUDGET, ..for_still_views(Policy::preset("SV")?) })
+}
+
 /// What `unwrap` was asked to do.
 #[derive(Debug, Clone)]
 pub struct UnwrapOptions {

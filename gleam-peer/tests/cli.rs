@@ -109,6 +109,9 @@ fn unwrap_takes_every_ball_pixel_unless_a_policy_or_a_budget_is_given() {
     assert!(count(&all, "footprint") > 4000, "the view has more ball pixels than SV's budget: {all_text}");
     assert_eq!(count(&all, "emitted"), count(&all, "footprint"), "{all_text}");
     assert!(all_text.contains("policy: every ball pixel a sample, age 200 ms, face 128 px"), "{all_text}");
+    // What programs measuring `unwrap` take for its default policy is it.
+    let default = serde_json::to_value(gleam_peer::unwrap::still_views_default().expect("policy")).expect("json");
+    assert_eq!(all["policy"], default, "{all_text}");
     let (sv_text, sv) = unwrap(&["--policy", "SV"]);
     assert_eq!(count(&sv, "emitted"), 4000, "{sv_text}");
     assert!(sv_text.contains("policy: 4000 samples/list"), "{sv_text}");

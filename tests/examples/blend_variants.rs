@@ -33,13 +33,12 @@
 use anyhow::{bail, Context};
 use gleam_core::baseline::plain_unwrap;
 use gleam_core::clock::NoClock;
-use gleam_core::compose::detail::BLEND_BLOCK;
+use gleam_core::compose::detail::{block_of, BLEND_BLOCK};
 use gleam_core::compose::{sharpness_weight, ComposeParams, ComposerKind, Composition, FillMode};
 use gleam_core::cubemap::{CubeGeometry, Cubemap};
 use gleam_core::geom::luminance;
 use gleam_core::glam::{DVec3, Vec3};
 use gleam_core::metrics::GroundTruth;
-use gleam_core::policy::Policy;
 use gleam_core::sampling::Sample;
 use gleam_core::sh::Sh9;
 use gleam_core::sphere::CubeView;
@@ -52,13 +51,6 @@ const SWITCH: [f64; 5] = [1.5, 2.0, 3.0, 4.0, 8.0];
 const SHARP: [f32; 3] = [0.25, 0.5, 1.0];
 /// The weights of `mix-a`.
 const MIX: [f32; 3] = [0.25, 0.5, 0.75];
-
-/// The block of texel `k` (faces of `res`), as `compose::detail` numbers them.
-fn block_of(k: usize, res: usize) -> usize {
-    let bpf = res.div_ceil(BLEND_BLOCK);
-    let (f, j, i) = (k / (res * res), k / res % res, k % res);
-    (f * bpf + j / BLEND_BLOCK) * bpf + i / BLEND_BLOCK
-}
 
 /// Comma-separated values of argument `index`, named `what` in errors.
 fn list<T: std::str::FromStr>(args: &[String], index: usize, what: &str) -> anyhow::Result<Vec<T>> {
@@ -120,8 +112,7 @@ fn main() -> anyhow::Result<()> {
 /// The figures of one configuration, in the header's order.
 fn configuration(truth: &GroundTruth, env: &gleam_core::sphere::EquirectMap, n: usize, cap: CaptureKind) -> anyhow::Result<Vec<f32>> {
     let views = render_views(env, n, cap, None, 1);
-    let policy =
-        Policy { samples_per_list: gleam_peer::unwrap::STILL_VIEWS_BUDGET, ..gleam_peer::unwrap::for_still_views(Policy::preset("SV")?) };
+    let policy = gleam_peer::unwrap::still_views_default()?;
     let (est, _, _, _) = gleam_peer::unwrap::estimate_views(&views, &policy, ComposerKind::Fast)?;
     let unwrap = truth.evaluate_estimate(&est).sh_max_rel;
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();

@@ -24,7 +24,6 @@ use gleam_core::estimate::Estimator;
 use gleam_core::geom::luminance;
 use gleam_core::glam::Vec3;
 use gleam_core::metrics::GroundTruth;
-use gleam_core::policy::Policy;
 use gleam_core::sh::Sh9;
 use gleam_core::sphere::CubeView;
 use gleam_sim::eval::{render_views, yaw_shifted, CaptureKind};
@@ -52,10 +51,7 @@ fn main() -> anyhow::Result<()> {
             let env = yaw_shifted(&stored, turn);
             let truth = GroundTruth::new(env.clone(), 64)?;
             let views = render_views(&env, 1, CaptureKind::Hdr, None, 1);
-            let policy = Policy {
-                samples_per_list: gleam_peer::unwrap::STILL_VIEWS_BUDGET,
-                ..gleam_peer::unwrap::for_still_views(Policy::preset("SV")?)
-            };
+            let policy = gleam_peer::unwrap::still_views_default()?;
             let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
             let plain = truth.evaluate_reduced(&plain_unwrap(&pairs, 64));
             let (live, _, _, now, _) = gleam_peer::unwrap::sample_views(&views, &policy)?;

@@ -18,7 +18,6 @@ use gleam_core::baseline::plain_cells;
 use gleam_core::compose::ComposerKind;
 use gleam_core::geom::{equirect_to_dir, luminance};
 use gleam_core::glam::Vec3;
-use gleam_core::policy::Policy;
 use gleam_core::sphere::EquirectMap;
 use gleam_sim::eval::{render_views, yaw_shifted, CaptureKind};
 
@@ -47,8 +46,7 @@ fn main() -> anyhow::Result<()> {
     anyhow::ensure!((1..=64).contains(&n), "views {n}: 1 to 64");
     let env = yaw_shifted(&stored, turn);
     let views = render_views(&env, n, CaptureKind::Hdr, None, 1);
-    let policy =
-        Policy { samples_per_list: gleam_peer::unwrap::STILL_VIEWS_BUDGET, ..gleam_peer::unwrap::for_still_views(Policy::preset("SV")?) };
+    let policy = gleam_peer::unwrap::still_views_default()?;
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();
     let cells = plain_cells(&pairs, W);
     let count = cells.count.clone();

@@ -155,10 +155,7 @@ fn the_views_blend_keeps_the_lamps_light_out_of_the_irradiance() {
     let env = yaw_shifted(&stored, 73);
     let truth = GroundTruth::new(env.clone(), 64).expect("truth");
     let views = render_views(&env, 4, CaptureKind::Hdr, None, 1);
-    let p = Policy {
-        samples_per_list: gleam_peer::unwrap::STILL_VIEWS_BUDGET,
-        ..gleam_peer::unwrap::for_still_views(Policy::preset("SV").expect("preset"))
-    };
+    let p = gleam_peer::unwrap::still_views_default().expect("policy");
     let (est, _, _, _) = gleam_peer::unwrap::estimate_views(&views, &p, ComposerKind::Fast).expect("estimate");
     let e = truth.evaluate_estimate(&est);
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();

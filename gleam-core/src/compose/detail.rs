@@ -199,8 +199,9 @@ pub const BLEND_BLOCK: usize = 8;
 
 /// The block of [`BLEND_BLOCK`]² texels that texel `k` (faces of `res`)
 /// lies in: blocks are numbered face by face, row by row,
-/// `res.div_ceil(BLEND_BLOCK)` a side.
-fn block_of(k: usize, res: usize) -> usize {
+/// `res.div_ceil(BLEND_BLOCK)` a side. `k` must be below `6 res²`.
+#[must_use]
+pub fn block_of(k: usize, res: usize) -> usize {
     let bpf = res.div_ceil(BLEND_BLOCK);
     let (f, j, i) = (k / (res * res), k / res % res, k % res);
     (f * bpf + j / BLEND_BLOCK) * bpf + i / BLEND_BLOCK
