@@ -2,7 +2,7 @@
 """Figures of docs/results.md, "The irradiance of the blend of the views": stop 35's rows against stop 34's,
 from the JSON rows of `gleam-sim estimator-error --yaw-shifts ... --json FILE` (unrounded).
 
-usage: python3 blend-compare.py estimator-error-turns-all-stop34.json estimator-error-turns-all.json
+usage: python3 blend-compare.py estimator-error-turns-all-stop34.json estimator-error-turns-all-stop36.json
 """
 import collections
 import json

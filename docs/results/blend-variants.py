@@ -6,7 +6,7 @@
 
 For the turns the blend was chosen on (146, 438) and the others apart, per capture: each variant's mean SH
 irradiance error, how many configurations are above the plain unwrap, and, with --reference (the JSON rows of
-`estimator-error --yaw-shifts`, e.g. docs/results/estimator-error-turns-all.json), how many are above the
+`estimator-error --yaw-shifts`, e.g. docs/results/estimator-error-turns-all-stop36.json: stop 36's linear blend), how many are above the
 reference composer and the largest ratio to it. Checks first that every row's `blend` equals `unwrap`'s own
 figure.
 """

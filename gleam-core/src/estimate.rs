@@ -115,8 +115,15 @@ impl Estimator {
 
     /// Estimates from `samples` at `now_ms` (with the fast composer and a
     /// [`Policy::detail_radius`], through [`crate::compose::detail`]).
+    /// With the fast composer, samples from two sources or more take the
+    /// policy's [`Policy::overlap_blend`] where it has one.
     pub fn estimate(&mut self, samples: &[Sample], now_ms: i64, clock: &mut dyn Clock) -> Result<Estimate, ComposeError> {
-        let params = self.policy.compose_params();
+        let mut per_source = BTreeMap::new();
+        count_per_source(samples, &mut per_source);
+        let mut params = self.policy.compose_params();
+        if let (Some(b), ComposerKind::Fast, true) = (self.policy.overlap_blend, self.kind, per_source.len() >= 2) {
+            params.blend = b;
+        }
         let (composition, irradiance) = match (self.policy.detail_radius, self.kind) {
             (Some(r), ComposerKind::Fast) => {
                 let d = crate::compose::detail::compose_detailed(self.composer.as_mut(), samples, &params, r, &self.geometry, clock)?;
@@ -124,8 +131,6 @@ impl Estimator {
             }
             _ => (self.composer.compose(samples, &params, clock)?, None),
         };
-        let mut per_source = BTreeMap::new();
-        count_per_source(samples, &mut per_source);
         let oldest = samples.iter().map(|s| s.timestamp_ms).min().unwrap_or(i64::MAX);
         Ok(self.finish(composition, irradiance, samples.len(), per_source, oldest, now_ms, clock))
     }

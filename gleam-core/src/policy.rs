@@ -64,6 +64,18 @@ pub struct Policy {
     /// (`gleam-peer` refuses it there).
     #[serde(default)]
     pub detail_radius: Option<f32>,
+    /// The fast composer's blend where an estimate's samples come from two
+    /// sources or more, for every composition of that estimate
+    /// ([`crate::estimate::Estimator::estimate`]); `None` (the presets'):
+    /// [`Policy::blend`] always. `unwrap`'s and `demo`'s still views take
+    /// [`Blend::Log`]: where views overlap, their disagreements are what the
+    /// linear mean spreads into dark texels (docs/results.md, "The log blend
+    /// where views overlap"); one view keeps the linear mean, which the log
+    /// blend did not better. The reference composer (the paper's
+    /// algorithm) and the batch-by-batch estimate of a peer's stream do not
+    /// take it.
+    #[serde(default)]
+    pub overlap_blend: Option<Blend>,
 }
 
 /// [`Policy::deblur`] when a policy's JSON leaves it out.
@@ -117,6 +129,7 @@ impl Policy {
             clip: ClipMode::default(),
             deblur: DEFAULT_BOXES,
             detail_radius: None,
+            overlap_blend: None,
         }
     }
 

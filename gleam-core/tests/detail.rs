@@ -282,3 +282,42 @@ fn the_bound_rule_runs_once_at_the_policys_radius() {
     assert_eq!(got.clipped_left_out, at_rho);
     assert_eq!(got.cubemap.texels, by_the_rule(&kept, &p, 1.0));
 }
+
+#[test]
+fn the_overlap_blend_applies_to_the_fast_composer_with_two_sources_or_more() {
+    let mut p = Policy { detail_radius: Some(1.0), face_res: RES, ..Policy::preset("SV").expect("SV") };
+    assert_eq!(p.overlap_blend, None, "the presets have none");
+    let dirs = fibonacci_sphere(900);
+    // Two sources that overlap, the second slightly darker and turned, so
+    // that the linear and log means of their samples differ.
+    let mut two = samples(&dirs, 0);
+    let turned: Vec<Vec3> = dirs.iter().map(|&d| Vec3::new(d.x + 0.04, d.y, d.z - 0.03).normalize()).collect();
+    two.extend(samples(&turned, 1).into_iter().map(|s| Sample { radiance: s.radiance * 0.6, ..s }));
+    let one = samples(&dirs, 0);
+    let with_blend = |b: Blend| Policy { blend: b, overlap_blend: None, ..p };
+    let est = |pol: Policy, k: ComposerKind, s: &[Sample]| Estimator::new(pol, k).estimate(s, 0, &mut NoClock).expect("estimate");
+    let lin = est(with_blend(Blend::Linear), ComposerKind::Fast, &two);
+    let log = est(with_blend(Blend::Log), ComposerKind::Fast, &two);
+    assert_ne!(lin.composition.cubemap.texels, log.composition.cubemap.texels, "the case must tell the blends apart");
+    p.overlap_blend = Some(Blend::Log);
+    p.validate().expect("valid");
+    // Two sources: every composition of the estimate takes the log blend,
+    // its SH (the blend of the sources' own maps) too.
+    let got = est(p, ComposerKind::Fast, &two);
+    assert_eq!(got.composition.cubemap.texels, log.composition.cubemap.texels);
+    assert_eq!(got.sh, log.sh);
+    // One source: the policy's blend.
+    let got_one = est(p, ComposerKind::Fast, &one);
+    let lin_one = est(with_blend(Blend::Linear), ComposerKind::Fast, &one);
+    assert_eq!(got_one.composition.cubemap.texels, lin_one.composition.cubemap.texels);
+    assert_eq!(got_one.sh, lin_one.sh);
+    assert_ne!(
+        lin_one.composition.cubemap.texels,
+        est(with_blend(Blend::Log), ComposerKind::Fast, &one).composition.cubemap.texels,
+        "the case must tell the blends apart with one source too"
+    );
+    // The reference composer (the paper's algorithm) ignores it.
+    let reference = est(p, ComposerKind::Reference, &two);
+    let reference_lin = est(with_blend(Blend::Linear), ComposerKind::Reference, &two);
+    assert_eq!(reference.composition.cubemap.texels, reference_lin.composition.cubemap.texels);
+}

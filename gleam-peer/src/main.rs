@@ -95,8 +95,11 @@ struct PolicyArgs {
     /// unwrap and demo, whose views are still; docs/results.md).
     #[arg(long)]
     fill: Option<FillMode>,
-    /// How the samples reaching a texel are averaged: linear (the paper's) or log (log radiance, each block's
-    /// energy kept: lower log error where views overlap, about three times the composition time; docs/results.md).
+    /// How the samples reaching a texel are averaged, everywhere: linear (the paper's) or log (log radiance, each
+    /// block's energy kept: lower log error where views overlap, about three times the composition time;
+    /// docs/results.md). Without it `unwrap` and `demo` take log where two views or more are composed together
+    /// and linear with one (the fast composer; the reference is the paper's algorithm, linear), a peer's stream
+    /// linear.
     #[arg(long)]
     blend: Option<Blend>,
     /// What a clipped pixel of an 8-bit view stands for: halo (the default: its light recovered from the pixels
@@ -194,7 +197,9 @@ impl PolicyArgs {
             p.fill = v;
         }
         if let Some(v) = self.blend {
+            // Asked for: this blend everywhere, where views overlap too.
             p.blend = v;
+            p.overlap_blend = None;
         }
         if let Some(v) = self.clip {
             p.clip = v;
@@ -221,6 +226,7 @@ impl PolicyArgs {
         }
         if c == ComposerKind::Reference {
             p.detail_radius = None;
+            p.overlap_blend = None;
         }
         Ok((p, c))
     }

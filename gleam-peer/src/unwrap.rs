@@ -3,7 +3,7 @@
 use crate::files::{self, FileError, LoadedView};
 use crate::InstantClock;
 use gleam_core::baseline::plain_unwrap;
-use gleam_core::compose::{ComposeError, ComposerKind, FillMode};
+use gleam_core::compose::{Blend, ComposeError, ComposerKind, FillMode};
 use gleam_core::estimate::{Estimate, Estimator, Quality};
 use gleam_core::light::DominantLight;
 use gleam_core::metrics::{ErrorMetrics, GroundTruth, GroundTruthError, COMPARISON_WIDTH};
@@ -57,6 +57,25 @@ pub const STILL_VIEWS_FILL: FillMode = FillMode::Geometric;
 /// detail radius at every budget").
 pub const STILL_VIEWS_DETAIL_RADIUS: f32 = 1.0;
 
+/// The fast composer's blend ([`gleam_core::policy::Policy::overlap_blend`])
+/// `unwrap` (and `demo`) take where two views or more are composed together,
+/// unless `--blend` is given: the log blend ([`Blend::Log`]). Where views
+/// overlap, a bright reading of one and dark readings of another reach the
+/// same texels, and the linear mean spreads the bright one's light into
+/// them. On all ten shared maps, each turned eight ways about the vertical,
+/// with every ball pixel (480 configurations of two views or more), it took
+/// the configurations above the plain unwrap from 57 of 640 to 48 and those
+/// where fast's SH error is above the reference's from 157 to 152 (log error:
+/// 59 to 50), fast's mean log error with eight HDR views from 0.1522 to
+/// 0.1394. One view keeps the linear mean, which the log blend did not
+/// better there (mean log error with one HDR view 0.1902 against the linear
+/// mean's 0.1903; one configuration's SH error 2.5 times as high)
+/// (docs/results.md, "The log blend where views overlap"). Still views are
+/// composed once: in `demo` (four views) it added about 25 ms to splatting
+/// and resolving, less than the run-to-run noise of the geometric fill's
+/// 335 to 497 ms.
+pub const STILL_VIEWS_OVERLAP_BLEND: Blend = Blend::Log;
+
 /// The samples a view `unwrap` (and `demo`) take when neither `--policy` nor
 /// `--samples` is given: the largest budget a policy accepts, above any
 /// view's ball pixels, so every ball pixel is a sample (SV's other
@@ -69,12 +88,18 @@ pub const STILL_VIEWS_DETAIL_RADIUS: f32 = 1.0;
 pub const STILL_VIEWS_BUDGET: usize = 10_000_000;
 
 /// `policy` with `unwrap`'s (and `demo`'s) settings for still views:
-/// [`STILL_VIEWS_ORDER`], [`STILL_VIEWS_FILL`] and
-/// [`STILL_VIEWS_DETAIL_RADIUS`]. The budget stays the caller's
+/// [`STILL_VIEWS_ORDER`], [`STILL_VIEWS_FILL`],
+/// [`STILL_VIEWS_DETAIL_RADIUS`] and [`STILL_VIEWS_OVERLAP_BLEND`]. The budget stays the caller's
 /// ([`STILL_VIEWS_BUDGET`] when neither a policy nor a budget is asked).
 #[must_use]
 pub fn for_still_views(policy: Policy) -> Policy {
-    Policy { order: STILL_VIEWS_ORDER, fill: STILL_VIEWS_FILL, detail_radius: Some(STILL_VIEWS_DETAIL_RADIUS), ..policy }
+    Policy {
+        order: STILL_VIEWS_ORDER,
+        fill: STILL_VIEWS_FILL,
+        detail_radius: Some(STILL_VIEWS_DETAIL_RADIUS),
+        overlap_blend: Some(STILL_VIEWS_OVERLAP_BLEND),
+        ..policy
+    }
 }
 
 /// `unwrap`'s (and `demo`'s) policy when no option changes it: SV's
@@ -363,7 +388,10 @@ pub fn format_report(r: &UnwrapReport) -> String {
         p.clip.name(),
         p.deblur,
         r.composer,
-        p.blend.name(),
+        match (r.composer == "fast", p.overlap_blend) {
+            (true, Some(b)) if b != p.blend => format!("{} ({} where views overlap)", p.blend.name(), b.name()),
+            _ => p.blend.name().to_string(),
+        },
         match (r.composer == "fast", p.detail_radius) {
             (true, Some(d)) => format!(", fill {}, detail radius {d} texels where one view reaches", p.fill.name()),
             (true, None) => format!(", fill {}", p.fill.name()),

@@ -138,6 +138,20 @@ fn unwrap_takes_every_ball_pixel_unless_a_policy_or_a_budget_is_given() {
     assert!(text(&o).contains("applies to the fast composer"), "{}", text(&o));
     let (ref_text, reference) = unwrap(&["--composer", "reference"]);
     assert!(reference["policy"]["detail_radius"].is_null(), "{ref_text}");
+    // The log blend where views overlap: the fast composer's default for
+    // still views; --blend asks for one blend everywhere; the reference
+    // (the paper's algorithm) is linear.
+    let overlap = "blend linear (log where views overlap)";
+    assert_eq!(all["policy"]["overlap_blend"], "log", "{all_text}");
+    assert!(all_text.contains(overlap), "{all_text}");
+    assert!(reference["policy"]["overlap_blend"].is_null(), "{ref_text}");
+    assert!(ref_text.contains("composer reference, blend linear"), "{ref_text}");
+    for b in ["linear", "log"] {
+        let (t, r) = unwrap(&["--blend", b]);
+        assert!(r["policy"]["overlap_blend"].is_null(), "{t}");
+        assert_eq!(r["policy"]["blend"], b, "{t}");
+        assert!(t.contains(&format!("blend {b}, fill")), "{t}");
+    }
     // A peer's stream refuses it before it joins anything (the address is
     // never dialled: the policy is checked first).
     let o = run(&[

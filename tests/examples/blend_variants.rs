@@ -13,9 +13,11 @@
 //! counts (2 or more), `CAPTURES` `HDR` and/or `8-bit`, each comma-separated;
 //! `MAPS_DIR` defaults to `../shared/data/envmaps`. For each configuration
 //! it prints one line: the plain unwrap's SH irradiance error, then each
-//! variant's (the same views, every ball pixel, `unwrap`'s settings), and
-//! last `unwrap`'s own figure, which must equal the `blend` column (a check
-//! that the variants start from what `unwrap` computes).
+//! variant's (the same views, every ball pixel, stop 36's `unwrap` settings:
+//! since stop 37 `unwrap` takes the log blend where views overlap, which this
+//! program leaves out, `Policy::overlap_blend` none), and last that `unwrap`'s
+//! own figure, which must equal the `blend` column (a check that the
+//! variants start from what it computes).
 //!
 //! The variants, with `D` the joint composition of all views' samples,
 //! `V_s`, `R_s` and the block mask as in `compose::detail`, and `B` the
@@ -112,7 +114,8 @@ fn main() -> anyhow::Result<()> {
 /// The figures of one configuration, in the header's order.
 fn configuration(truth: &GroundTruth, env: &gleam_core::sphere::EquirectMap, n: usize, cap: CaptureKind) -> anyhow::Result<Vec<f32>> {
     let views = render_views(env, n, cap, None, 1);
-    let policy = gleam_peer::unwrap::still_views_default()?;
+    // Stop 36's `unwrap`: the linear blend where views overlap too (module docs).
+    let policy = gleam_core::policy::Policy { overlap_blend: None, ..gleam_peer::unwrap::still_views_default()? };
     let (est, _, _, _) = gleam_peer::unwrap::estimate_views(&views, &policy, ComposerKind::Fast)?;
     let unwrap = truth.evaluate_estimate(&est).sh_max_rel;
     let pairs: Vec<_> = views.iter().map(|v| (&v.image, &v.meta)).collect();

@@ -262,7 +262,9 @@ enum Command {
         /// reached texels first) or exact (the reference's nearest-sample fill, exactly).
         #[arg(long)]
         fill: Option<gleam_core::compose::FillMode>,
-        /// How the samples reaching a texel are averaged, both composers: linear (the default) or log.
+        /// How the samples reaching a texel are averaged, both composers, everywhere: linear or log. Absent: unwrap's
+        /// (the fast composer log where two views or more are composed together, else linear; the reference linear;
+        /// since stop 37: `--blend linear` gives the tables of earlier stops).
         #[arg(long)]
         blend: Option<Blend>,
         /// What a clipped pixel of an 8-bit view stands for: halo (the default: recovered from its halo) or bound.
@@ -738,7 +740,9 @@ fn try_main() -> Result<()> {
                 p.order = v;
             }
             if let Some(v) = blend {
+                // Asked for: this blend everywhere, both composers.
                 p.blend = v;
+                p.overlap_blend = None;
             }
             if let Some(v) = clip {
                 p.clip = v;
