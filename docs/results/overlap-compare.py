@@ -5,26 +5,20 @@ where two views or more are composed together) against stop 36's (linear everywh
 
 usage: python3 overlap-compare.py estimator-error-turns-all-stop36.json estimator-error-turns-all.json
 """
-import collections
-import json
+import importlib.util
+import pathlib
 import statistics
 import sys
 
-# The turns stop 35's blend was chosen on; the six maps as stored are turn 0, where the log blend was first measured.
-CHOSEN_ON = {146, 438}
+# The JSON loading and the turn of a configuration, shared with blend-compare.py (stop 35's comparison).
+_spec = importlib.util.spec_from_file_location("blend_compare", pathlib.Path(__file__).with_name("blend-compare.py"))
+_blend_compare = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_blend_compare)
+load, turn, CHOSEN_ON = _blend_compare.load, _blend_compare.turn, _blend_compare.CHOSEN_ON
+
+# The six maps as stored are turn 0, where the log blend was first measured.
 SIX = {"apartment", "bridge", "hall", "lab", "park", "warehouse"}
 LOG, SH = "log_rmse", "sh_max_rel"
-
-
-def load(path):
-    cfg = collections.defaultdict(dict)
-    for r in json.load(open(path)):
-        cfg[(r["map"], r["views"], r["capture"])][r["method"]] = r["error"]
-    return cfg
-
-
-def turn(k):
-    return int(k[0].split("+")[1]) if "+" in k[0] else 0
 
 
 def main(old_path, new_path):
