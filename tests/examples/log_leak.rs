@@ -10,8 +10,9 @@
 //! comparison grid of `gleam_core::metrics`), their squared parts by the
 //! angle of each comparison cell from the brightest true cell, and the
 //! cells where fast's part exceeds the plain unwrap's the most, with the
-//! samples nearest the worst three and the brightest value of the true map
-//! near each.
+//! samples nearest the worst three, how many samples are less reliable than
+//! each (the reliability falls towards the ball's rim) and the brightest
+//! value of the true map near each.
 
 use anyhow::Context;
 use gleam_core::baseline::plain_cells;
@@ -109,6 +110,11 @@ fn main() -> anyhow::Result<()> {
     }
     let (live, _, _, _, _) = gleam_peer::unwrap::sample_views(&views, &policy)?;
     let env_dirs = EquirectMap::from_fn(env.width, env.height, |d| d).pixels;
+    // Where a sample lies on the ball: the share of the samples less reliable
+    // than it (the reliability falls towards the ball's rim).
+    let mut reliabilities: Vec<f32> = live.iter().map(|s| s.reliability).collect();
+    reliabilities.sort_by(f32::total_cmp);
+    let below = |r: f32| 100.0 * reliabilities.partition_point(|&x| x < r) as f64 / reliabilities.len() as f64;
     for &(_, c, _) in rows.iter().take(3) {
         let cd = centre(c);
         let mut near: Vec<_> = live.iter().filter(|s| angle(s.dir, cd) < 6.0).collect();
@@ -122,10 +128,11 @@ fn main() -> anyhow::Result<()> {
                 .map(|(_, p)| luminance(*p))
                 .fold(0.0f32, f32::max);
             println!(
-                "    {:.2} deg from it: luminance {:.1} over {:.2e} sr; the true map's brightest pixel within 1.5 deg of the sample: {peak:.1}",
+                "    {:.2} deg from it: luminance {:.1} over {:.2e} sr, {:.1} % of the samples less reliable; the true map's brightest pixel within 1.5 deg of the sample: {peak:.1}",
                 angle(s.dir, cd),
                 luminance(s.radiance),
-                s.footprint_sr
+                s.footprint_sr,
+                below(s.reliability)
             );
         }
     }
