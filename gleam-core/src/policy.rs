@@ -183,6 +183,14 @@ impl Policy {
         Ok(())
     }
 
+    /// This policy with `blend` for every composition, where sources
+    /// overlap too ([`Policy::overlap_blend`] none): what asking for a blend
+    /// (`--blend`) means.
+    #[must_use]
+    pub fn with_blend(self, blend: Blend) -> Policy {
+        Policy { blend, overlap_blend: None, ..self }
+    }
+
     /// The composition parameters.
     #[must_use]
     pub fn compose_params(&self) -> ComposeParams {

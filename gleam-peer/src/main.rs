@@ -197,9 +197,7 @@ impl PolicyArgs {
             p.fill = v;
         }
         if let Some(v) = self.blend {
-            // Asked for: this blend everywhere, where views overlap too.
-            p.blend = v;
-            p.overlap_blend = None;
+            p = p.with_blend(v);
         }
         if let Some(v) = self.clip {
             p.clip = v;

@@ -493,7 +493,7 @@ fn classroom(a: ClassroomArgs) -> Result<()> {
         cfg.policy.face_res = r;
     }
     if let Some(b) = a.blend {
-        cfg.policy.blend = b;
+        cfg.policy = cfg.policy.with_blend(b);
     }
     if let Some(c) = a.clip {
         cfg.policy.clip = c;
@@ -740,9 +740,7 @@ fn try_main() -> Result<()> {
                 p.order = v;
             }
             if let Some(v) = blend {
-                // Asked for: this blend everywhere, both composers.
-                p.blend = v;
-                p.overlap_blend = None;
+                p = p.with_blend(v);
             }
             if let Some(v) = clip {
                 p.clip = v;
